@@ -1,0 +1,44 @@
+# Quick start: `make demo` (set up everything, run the main job) and `make test` (set up
+# everything, run every test and lint). Both work on a fresh clone.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.deps-stamp
+export VIRTUAL_ENV := $(abspath $(VENV))
+export PATH := $(abspath $(BIN)):$(PATH)
+
+.PHONY: setup build demo test test-rust test-python lint bench clean
+
+$(STAMP): requirements-dev.txt
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -r requirements-dev.txt
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+build: $(STAMP)
+	$(BIN)/maturin develop --release -q
+
+demo: build
+	$(BIN)/python -m uvms_gym demo
+
+lint: $(STAMP)
+	cargo fmt --all --check
+	cargo clippy --workspace --all-targets -- -D warnings
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+test-rust:
+	cargo test -p uvms-core
+
+test-python: build
+	$(BIN)/python -m pytest -q
+
+test: lint test-rust test-python
+
+bench:
+	cargo bench -p uvms-core --bench dynamics
+
+clean:
+	rm -rf $(VENV) target

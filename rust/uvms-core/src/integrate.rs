@@ -1,0 +1,251 @@
+//! The simulation state and fixed-step integrators (RK4 by default, semi-implicit Euler).
+//!
+//! The vehicle attitude is integrated as a unit quaternion (no Euler-angle singularity);
+//! η = [x, y, z, φ, θ, ψ] (ZYX Euler angles, Fossen) is derived from it for the API.
+
+use crate::data::Data;
+use crate::dynamics;
+use crate::error::DynamicsError;
+use crate::kinematics;
+use crate::model::Model;
+use nalgebra::{DVector, Quaternion, UnitQuaternion, Vector3, Vector4};
+
+/// Position, attitude, joint angles and generalised velocity of one UVMS.
+#[derive(Clone, Debug, PartialEq)]
+pub struct State {
+    /// Vehicle origin (centre of buoyancy) in the earth frame (NED), m.
+    pub position: Vector3<f64>,
+    /// Body → earth attitude.
+    pub attitude: UnitQuaternion<f64>,
+    /// Joint angles q, rad (n).
+    pub q: DVector<f64>,
+    /// ζ = [ν_free (body frame), q̇] (ndof), m/s, rad/s.
+    pub zeta: DVector<f64>,
+}
+
+impl State {
+    /// The rest state at the origin, level, with q = 0.
+    pub fn zeros(model: &Model) -> Self {
+        Self {
+            position: Vector3::zeros(),
+            attitude: UnitQuaternion::identity(),
+            q: DVector::zeros(model.njoints()),
+            zeta: DVector::zeros(model.ndof()),
+        }
+    }
+
+    /// From η = [x, y, z, φ, θ, ψ] (m, rad; earth frame, ZYX Euler).
+    pub fn from_eta(eta: &[f64; 6], q: &[f64], zeta: &[f64]) -> Self {
+        Self {
+            position: Vector3::new(eta[0], eta[1], eta[2]),
+            attitude: UnitQuaternion::from_euler_angles(eta[3], eta[4], eta[5]),
+            q: DVector::from_column_slice(q),
+            zeta: DVector::from_column_slice(zeta),
+        }
+    }
+
+    /// η = [x, y, z, φ, θ, ψ] (m, rad).
+    pub fn eta(&self) -> [f64; 6] {
+        let (r, p, y) = self.attitude.euler_angles();
+        [self.position.x, self.position.y, self.position.z, r, p, y]
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.position.iter().all(|x| x.is_finite())
+            && self.attitude.coords.iter().all(|x| x.is_finite())
+            && self.q.iter().all(|x| x.is_finite())
+            && self.zeta.iter().all(|x| x.is_finite())
+    }
+}
+
+/// Fixed-step integration scheme.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Integrator {
+    /// Classical fourth-order Runge–Kutta (4 dynamics evaluations per step).
+    #[default]
+    Rk4,
+    /// Semi-implicit (symplectic) Euler: velocities first, then positions with the new
+    /// velocities (1 evaluation per step).
+    SemiImplicitEuler,
+}
+
+impl std::str::FromStr for Integrator {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "rk4" => Ok(Self::Rk4),
+            "semi_implicit_euler" | "euler" => Ok(Self::SemiImplicitEuler),
+            _ => Err(format!(
+                "unknown integrator `{s}`; expected `rk4` or `semi_implicit_euler`"
+            )),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Deriv {
+    pos: Vector3<f64>,
+    att: Vector4<f64>,
+    q: DVector<f64>,
+    zeta: DVector<f64>,
+}
+
+impl Deriv {
+    fn new(model: &Model) -> Self {
+        Self {
+            pos: Vector3::zeros(),
+            att: Vector4::zeros(),
+            q: DVector::zeros(model.njoints()),
+            zeta: DVector::zeros(model.ndof()),
+        }
+    }
+}
+
+/// Integrator workspace for one model: stepping allocates nothing.
+#[derive(Clone, Debug)]
+pub struct Stepper {
+    pub data: Data,
+    k: [Deriv; 4],
+    tmp: State,
+}
+
+impl Stepper {
+    pub fn new(model: &Model) -> Self {
+        Self {
+            data: Data::new(model),
+            k: std::array::from_fn(|_| Deriv::new(model)),
+            tmp: State::zeros(model),
+        }
+    }
+
+    /// Time derivative of `s` under constant generalised force `tau` into `k[idx]`.
+    fn derivative(
+        model: &Model,
+        data: &mut Data,
+        s: &State,
+        tau: &[f64],
+        d: &mut Deriv,
+    ) -> Result<(), DynamicsError> {
+        let rot = s.attitude.to_rotation_matrix().into_inner();
+        kinematics::update(model, data, &s.position, &rot, s.q.as_slice());
+        dynamics::forward(model, data, s.zeta.as_slice(), tau, d.zeta.as_mut_slice())?;
+        // Full body velocity (non-free components zero).
+        dynamics::expand(model, s.zeta.as_slice(), data.zeta_full.as_mut_slice());
+        let v = Vector3::new(data.zeta_full[0], data.zeta_full[1], data.zeta_full[2]);
+        let w = Vector3::new(data.zeta_full[3], data.zeta_full[4], data.zeta_full[5]);
+        d.pos = rot * v;
+        let qw = s.attitude.quaternion() * Quaternion::from_parts(0.0, w);
+        d.att = qw.coords * 0.5;
+        let nf = model.nfree_vehicle();
+        d.q.copy_from(&s.zeta.rows(nf, model.njoints()));
+        Ok(())
+    }
+
+    /// Advance `state` by `dt` seconds under constant generalised force `tau` (ndof, the
+    /// reduced τ = [τ_v,free, τ_m]) with one step of `scheme`.
+    pub fn step(
+        &mut self,
+        model: &Model,
+        state: &mut State,
+        tau: &[f64],
+        dt: f64,
+        scheme: Integrator,
+    ) -> Result<(), DynamicsError> {
+        match scheme {
+            Integrator::Rk4 => self.rk4(model, state, tau, dt)?,
+            Integrator::SemiImplicitEuler => self.semi_implicit_euler(model, state, tau, dt)?,
+        }
+        if state.is_finite() {
+            Ok(())
+        } else {
+            Err(DynamicsError::NonFinite)
+        }
+    }
+
+    /// `substeps` steps of `dt / substeps` each (a control step with zero-order hold).
+    pub fn advance(
+        &mut self,
+        model: &Model,
+        state: &mut State,
+        tau: &[f64],
+        dt: f64,
+        substeps: usize,
+        scheme: Integrator,
+    ) -> Result<(), DynamicsError> {
+        let h = dt / substeps.max(1) as f64;
+        for _ in 0..substeps.max(1) {
+            self.step(model, state, tau, h, scheme)?;
+        }
+        Ok(())
+    }
+
+    fn set_tmp(tmp: &mut State, s: &State, d: &Deriv, h: f64) {
+        tmp.position = s.position + d.pos * h;
+        tmp.attitude =
+            UnitQuaternion::new_normalize(Quaternion::from(s.attitude.coords + d.att * h));
+        tmp.q.copy_from(&s.q);
+        tmp.q.axpy(h, &d.q, 1.0);
+        tmp.zeta.copy_from(&s.zeta);
+        tmp.zeta.axpy(h, &d.zeta, 1.0);
+    }
+
+    fn rk4(
+        &mut self,
+        model: &Model,
+        s: &mut State,
+        tau: &[f64],
+        h: f64,
+    ) -> Result<(), DynamicsError> {
+        let [k1, k2, k3, k4] = &mut self.k;
+        Self::derivative(model, &mut self.data, s, tau, k1)?;
+        Self::set_tmp(&mut self.tmp, s, k1, h / 2.0);
+        Self::derivative(model, &mut self.data, &self.tmp, tau, k2)?;
+        Self::set_tmp(&mut self.tmp, s, k2, h / 2.0);
+        Self::derivative(model, &mut self.data, &self.tmp, tau, k3)?;
+        Self::set_tmp(&mut self.tmp, s, k3, h);
+        Self::derivative(model, &mut self.data, &self.tmp, tau, k4)?;
+        let c = h / 6.0;
+        s.position += (k1.pos + k2.pos * 2.0 + k3.pos * 2.0 + k4.pos) * c;
+        let att = s.attitude.coords + (k1.att + k2.att * 2.0 + k3.att * 2.0 + k4.att) * c;
+        s.attitude = UnitQuaternion::new_normalize(Quaternion::from(att));
+        for (i, x) in s.q.iter_mut().enumerate() {
+            *x += c * (k1.q[i] + 2.0 * k2.q[i] + 2.0 * k3.q[i] + k4.q[i]);
+        }
+        for (i, x) in s.zeta.iter_mut().enumerate() {
+            *x += c * (k1.zeta[i] + 2.0 * k2.zeta[i] + 2.0 * k3.zeta[i] + k4.zeta[i]);
+        }
+        Ok(())
+    }
+
+    fn semi_implicit_euler(
+        &mut self,
+        model: &Model,
+        s: &mut State,
+        tau: &[f64],
+        h: f64,
+    ) -> Result<(), DynamicsError> {
+        let k = &mut self.k[0];
+        Self::derivative(model, &mut self.data, s, tau, k)?;
+        s.zeta.axpy(h, &k.zeta, 1.0);
+        dynamics::expand(model, s.zeta.as_slice(), self.data.zeta_full.as_mut_slice());
+        let zf = &self.data.zeta_full;
+        let v = Vector3::new(zf[0], zf[1], zf[2]);
+        let w = Vector3::new(zf[3], zf[4], zf[5]);
+        s.position += s.attitude * v * h;
+        s.attitude *= UnitQuaternion::from_scaled_axis(w * h);
+        let nf = model.nfree_vehicle();
+        for (i, x) in s.q.iter_mut().enumerate() {
+            *x += h * s.zeta[nf + i];
+        }
+        Ok(())
+    }
+}
+
+/// Total mechanical energy T + V (J) of a state: kinetic energy with added mass plus the
+/// gravity/buoyancy potential. Conserved when damping, drag, current and τ are zero.
+pub fn mechanical_energy(model: &Model, data: &mut Data, s: &State) -> f64 {
+    let rot = s.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(model, data, &s.position, &rot, s.q.as_slice());
+    dynamics::crba(model, data);
+    dynamics::kinetic_energy(data, s.zeta.as_slice()) + kinematics::potential_energy(model, data)
+}

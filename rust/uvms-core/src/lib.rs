@@ -1,0 +1,24 @@
+//! uvms-core: a physically faithful, fast simulator of an underwater vehicle-manipulator
+//! system (UVMS), after "Trajectory Generation and Sliding-Mode Controller Design of an
+//! Underwater Vehicle-Manipulator System with Redundancy".
+//!
+//! Conventions: SI units and radians; earth frame NED (z down); body frame at the
+//! vehicle's centre of buoyancy (x forward, y starboard, z down); twists and wrenches
+//! linear-first; generalised velocity ζ = [ν_free, q̇] with ν in the body frame.
+
+pub mod data;
+pub mod dynamics;
+pub mod error;
+pub mod hydro;
+pub mod integrate;
+pub mod kinematics;
+pub mod model;
+pub mod presets;
+pub mod spatial;
+pub mod spec;
+pub mod thrusters;
+
+pub use data::Data;
+pub use error::{DynamicsError, ModelError};
+pub use integrate::{Integrator, State, Stepper};
+pub use model::Model;

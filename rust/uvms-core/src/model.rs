@@ -1,0 +1,498 @@
+//! The immutable model of a UVMS, built and validated from a [`ModelSpec`].
+//!
+//! Bodies: index 0 is the vehicle (floating base, frame at its centre of buoyancy), index
+//! `i ≥ 1` the link moved by joint `i` (frame = joint frame). Generalised coordinates are
+//! reduced to the *free* DOFs: ζ = [ν_free, q̇] (`ndof = nfree_vehicle + njoints`), with the
+//! vehicle's non-free body velocities held at zero.
+
+use crate::error::ModelError;
+use crate::hydro::{cylinder_added_mass, Cylinder};
+use crate::spatial::{rigid_inertia, Pose};
+use crate::spec::ModelSpec;
+use crate::thrusters::{Thruster, Thrusters};
+use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
+
+/// Names of the six vehicle DOFs, in ν order.
+pub const DOF_NAMES: [&str; 6] = ["surge", "sway", "heave", "roll", "pitch", "yaw"];
+
+/// Fluid and gravity.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Environment {
+    /// ρ, kg/m³.
+    pub rho: f64,
+    /// g, m/s² (along +z, NED).
+    pub g: f64,
+    /// Current velocity, earth frame, m/s.
+    pub current: Vector3<f64>,
+}
+
+/// Inertial and hydrostatic properties of one body, in its own frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Body {
+    /// Mass, kg (payload included for the last link).
+    pub mass: f64,
+    /// Centre of gravity, m.
+    pub com: Vector3<f64>,
+    /// Displaced volume, m³.
+    pub volume: f64,
+    /// Centre of buoyancy, m.
+    pub cob: Vector3<f64>,
+    /// Rigid-body spatial inertia at the frame origin (linear-first).
+    pub inertia_rb: Matrix6<f64>,
+    /// Added-mass matrix at the frame origin (linear-first, symmetric PSD).
+    pub added_mass: Matrix6<f64>,
+    /// `inertia_rb + added_mass`.
+    pub inertia: Matrix6<f64>,
+}
+
+/// A revolute joint.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Joint {
+    pub name: String,
+    /// Joint frame at q = 0 in the parent frame.
+    pub origin: Pose,
+    /// Unit axis in the joint frame.
+    pub axis: Vector3<f64>,
+    /// Limits, rad.
+    pub lower: f64,
+    pub upper: f64,
+    /// Torque bound, N·m.
+    pub max_torque: f64,
+}
+
+/// The UVMS model. Cheap to clone; never mutated while simulating.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Model {
+    /// The description this model was built from (for `to_toml`).
+    pub spec: ModelSpec,
+    pub env: Environment,
+    pub bodies: Vec<Body>,
+    pub joints: Vec<Joint>,
+    /// Link cylinders (index `i` belongs to body `i + 1`).
+    pub cylinders: Vec<Cylinder>,
+    /// Vehicle linear damping −diag(X_u ...), ≥ 0.
+    pub linear_damping: Vector6<f64>,
+    /// Vehicle quadratic damping −diag(X_u|u| ...), ≥ 0.
+    pub quadratic_damping: Vector6<f64>,
+    /// Indices (0..6, ν order) of the free vehicle DOFs, increasing.
+    pub free_vehicle: Vec<usize>,
+    /// End-effector frame in the last link frame (vehicle frame when there is no arm).
+    pub tip: Pose,
+    pub thrusters: Thrusters,
+}
+
+fn v3(a: [f64; 3]) -> Vector3<f64> {
+    Vector3::from(a)
+}
+
+fn m3(a: [[f64; 3]; 3]) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| a[i][j])
+}
+
+fn finite(key: &str, xs: &[f64]) -> Result<(), ModelError> {
+    if xs.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(ModelError::new(key, "must be finite numbers"))
+    }
+}
+
+fn positive(key: &str, x: f64) -> Result<(), ModelError> {
+    finite(key, &[x])?;
+    if x > 0.0 {
+        Ok(())
+    } else {
+        Err(ModelError::new(key, format!("must be > 0, got {x}")))
+    }
+}
+
+fn non_negative(key: &str, xs: &[f64]) -> Result<(), ModelError> {
+    finite(key, xs)?;
+    match xs.iter().find(|x| **x < 0.0) {
+        Some(x) => Err(ModelError::new(key, format!("must be ≥ 0, got {x}"))),
+        None => Ok(()),
+    }
+}
+
+fn unit(key: &str, a: [f64; 3]) -> Result<Vector3<f64>, ModelError> {
+    finite(key, &a)?;
+    let v = v3(a);
+    if (v.norm() - 1.0).abs() > 1e-6 {
+        return Err(ModelError::new(
+            key,
+            format!("must be a unit vector (norm 1), got norm {:.6}", v.norm()),
+        ));
+    }
+    Ok(v.normalize())
+}
+
+/// A physical rotational inertia about the centre of mass: symmetric, positive definite,
+/// principal moments obeying the triangle inequality.
+fn rotational_inertia(key: &str, a: [[f64; 3]; 3]) -> Result<Matrix3<f64>, ModelError> {
+    finite(key, a.as_flattened())?;
+    let m = m3(a);
+    let scale = m.norm().max(1e-300);
+    if (m - m.transpose()).norm() > 1e-9 * scale {
+        return Err(ModelError::new(key, "must be a symmetric 3x3 matrix"));
+    }
+    let e = SymmetricEigen::new(m).eigenvalues;
+    if e.iter().any(|x| *x <= 0.0) {
+        return Err(ModelError::new(
+            key,
+            format!(
+                "must be positive definite, eigenvalues {:.4e} {:.4e} {:.4e}",
+                e[0], e[1], e[2]
+            ),
+        ));
+    }
+    let tol = 1e-9 * scale;
+    if e[0] + e[1] < e[2] - tol || e[1] + e[2] < e[0] - tol || e[0] + e[2] < e[1] - tol {
+        return Err(ModelError::new(
+            key,
+            "principal moments violate the triangle inequality (not a physical body)",
+        ));
+    }
+    Ok(m)
+}
+
+/// Combine two point-like inertial bodies (mass, CoM, inertia about CoM) into one.
+fn combine(
+    (m1, c1, i1): (f64, Vector3<f64>, Matrix3<f64>),
+    (m2, c2, i2): (f64, Vector3<f64>, Matrix3<f64>),
+) -> (f64, Vector3<f64>, Matrix3<f64>) {
+    let m = m1 + m2;
+    let c = (c1 * m1 + c2 * m2) / m;
+    let shift = |mi: f64, d: Vector3<f64>| {
+        (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * mi
+    };
+    let i = i1 + shift(m1, c1 - c) + i2 + shift(m2, c2 - c);
+    (m, c, i)
+}
+
+impl Model {
+    /// Parse and validate a TOML description. `source` names it in error messages.
+    pub fn from_toml_str(text: &str, source: &str) -> Result<Model, ModelError> {
+        let spec: ModelSpec = toml::from_str(text).map_err(|e| ModelError {
+            source_name: source.into(),
+            key: table_at(text, e.span()),
+            message: e.message().trim().to_string() + &line_hint(text, e.span()),
+        })?;
+        Model::from_spec(spec).map_err(|e| e.in_source(source))
+    }
+
+    /// Read, parse and validate a TOML file.
+    pub fn from_toml_file(path: &std::path::Path) -> Result<Model, ModelError> {
+        let source = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ModelError {
+            source_name: source.clone(),
+            key: String::new(),
+            message: format!("cannot read file: {e}"),
+        })?;
+        Model::from_toml_str(&text, &source)
+    }
+
+    /// A shipped preset by name (see [`crate::presets::PRESETS`]).
+    pub fn preset(name: &str) -> Result<Model, ModelError> {
+        let text = crate::presets::preset_text(name).ok_or_else(|| ModelError {
+            source_name: "presets".into(),
+            key: name.into(),
+            message: format!(
+                "unknown preset; available: {}",
+                crate::presets::PRESETS
+                    .iter()
+                    .map(|(n, _)| *n)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        })?;
+        Model::from_toml_str(text, &format!("preset:{name}"))
+    }
+
+    /// The TOML text of this model's description (round-trips through `from_toml_str`).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(&self.spec).expect("a validated ModelSpec always serialises")
+    }
+
+    /// Validate a description and build the model.
+    pub fn from_spec(spec: ModelSpec) -> Result<Model, ModelError> {
+        let e = &spec.environment;
+        positive("environment.water_density", e.water_density)?;
+        positive("environment.gravity", e.gravity)?;
+        finite("environment.current", &e.current)?;
+        let env = Environment {
+            rho: e.water_density,
+            g: e.gravity,
+            current: v3(e.current),
+        };
+
+        // Vehicle.
+        let v = &spec.vehicle;
+        positive("vehicle.mass", v.mass)?;
+        let vi = rotational_inertia("vehicle.inertia", v.inertia)?;
+        finite("vehicle.center_of_gravity", &v.center_of_gravity)?;
+        non_negative("vehicle.displaced_volume", &[v.displaced_volume])?;
+        let ma = Matrix6::from_fn(|i, j| v.added_mass[i][j]);
+        finite("vehicle.added_mass", ma.as_slice())?;
+        let scale = ma.norm().max(1e-300);
+        if (ma - ma.transpose()).norm() > 1e-9 * scale {
+            return Err(ModelError::new(
+                "vehicle.added_mass",
+                "must be symmetric (an ideal-fluid added-mass matrix is)",
+            ));
+        }
+        if SymmetricEigen::new(ma).eigenvalues.min() < -1e-9 * scale {
+            return Err(ModelError::new(
+                "vehicle.added_mass",
+                "must be positive semidefinite (entries are −X_u̇ etc., positive)",
+            ));
+        }
+        non_negative("vehicle.linear_damping", &v.linear_damping)?;
+        non_negative("vehicle.quadratic_damping", &v.quadratic_damping)?;
+        let mut free_vehicle = Vec::new();
+        for name in &v.free_dofs {
+            match DOF_NAMES.iter().position(|n| n == name) {
+                Some(i) if !free_vehicle.contains(&i) => free_vehicle.push(i),
+                Some(_) => {
+                    return Err(ModelError::new(
+                        "vehicle.free_dofs",
+                        format!("`{name}` is listed twice"),
+                    ))
+                }
+                None => {
+                    return Err(ModelError::new(
+                        "vehicle.free_dofs",
+                        format!("unknown DOF `{name}`; expected any of {DOF_NAMES:?}"),
+                    ))
+                }
+            }
+        }
+        free_vehicle.sort_unstable();
+
+        let mut bodies = vec![Body {
+            mass: v.mass,
+            com: v3(v.center_of_gravity),
+            volume: v.displaced_volume,
+            cob: Vector3::zeros(),
+            inertia_rb: Matrix6::zeros(),
+            added_mass: ma,
+            inertia: Matrix6::zeros(),
+        }];
+        let mut body_inertias = vec![vi];
+
+        // Arm.
+        let mut joints = Vec::new();
+        let mut cylinders = Vec::new();
+        let mut ca = Vec::new();
+        for (k, l) in spec.links.iter().enumerate() {
+            let key = |f: &str| format!("links[{k}].{f}");
+            finite(&key("joint_origin_xyz"), &l.joint_origin_xyz)?;
+            finite(&key("joint_origin_rpy"), &l.joint_origin_rpy)?;
+            let axis = unit(&key("joint_axis"), l.joint_axis)?;
+            finite(&key("joint_limits"), &l.joint_limits)?;
+            if l.joint_limits[0] >= l.joint_limits[1] {
+                return Err(ModelError::new(
+                    key("joint_limits"),
+                    format!(
+                        "must be [lower, upper] with lower < upper, got {:?}",
+                        l.joint_limits
+                    ),
+                ));
+            }
+            positive(&key("max_torque"), l.max_torque)?;
+            positive(&key("length"), l.length)?;
+            let dir = unit(&key("direction"), l.direction)?;
+            positive(&key("mass"), l.mass)?;
+            finite(&key("center_of_mass"), &l.center_of_mass)?;
+            let li = rotational_inertia(&key("inertia"), l.inertia)?;
+            positive(&key("diameter"), l.diameter)?;
+            let cyl_volume = std::f64::consts::PI * l.diameter * l.diameter / 4.0 * l.length;
+            let volume = l.displaced_volume.unwrap_or(cyl_volume);
+            non_negative(&key("displaced_volume"), &[volume])?;
+            let cob = l
+                .center_of_buoyancy
+                .map(v3)
+                .unwrap_or(dir * (l.length / 2.0));
+            finite(&key("center_of_buoyancy"), cob.as_slice())?;
+            non_negative(&key("drag_coefficient"), &[l.drag_coefficient])?;
+            non_negative(
+                &key("skin_friction_coefficient"),
+                &[l.skin_friction_coefficient],
+            )?;
+            non_negative(&key("added_mass_coefficient"), &[l.added_mass_coefficient])?;
+            non_negative(
+                &key("axial_added_mass_coefficient"),
+                &[l.axial_added_mass_coefficient],
+            )?;
+            joints.push(Joint {
+                name: l.name.clone(),
+                origin: Pose::from_xyz_rpy(l.joint_origin_xyz, l.joint_origin_rpy),
+                axis,
+                lower: l.joint_limits[0],
+                upper: l.joint_limits[1],
+                max_torque: l.max_torque,
+            });
+            cylinders.push(Cylinder {
+                dir,
+                length: l.length,
+                diameter: l.diameter,
+                drag_coefficient: l.drag_coefficient,
+                skin_friction_coefficient: l.skin_friction_coefficient,
+            });
+            ca.push((l.added_mass_coefficient, l.axial_added_mass_coefficient));
+            bodies.push(Body {
+                mass: l.mass,
+                com: v3(l.center_of_mass),
+                volume,
+                cob,
+                inertia_rb: Matrix6::zeros(),
+                added_mass: Matrix6::zeros(),
+                inertia: Matrix6::zeros(),
+            });
+            body_inertias.push(li);
+        }
+        for (k, c) in cylinders.iter().enumerate() {
+            bodies[k + 1].added_mass = cylinder_added_mass(c, ca[k].0, ca[k].1, env.rho);
+        }
+
+        let tip = match (&spec.end_effector, cylinders.last()) {
+            (Some(ee), _) => {
+                finite("end_effector.origin_xyz", &ee.origin_xyz)?;
+                finite("end_effector.origin_rpy", &ee.origin_rpy)?;
+                Pose::from_xyz_rpy(ee.origin_xyz, ee.origin_rpy)
+            }
+            (None, Some(c)) => Pose::new(Matrix3::identity(), c.dir * c.length),
+            (None, None) => Pose::identity(),
+        };
+
+        // Payload: a point mass (and volume) at the end-effector origin of the last body.
+        let p = &spec.payload;
+        non_negative("payload.mass", &[p.mass])?;
+        non_negative("payload.displaced_volume", &[p.displaced_volume])?;
+        let last = bodies.len() - 1;
+        if p.mass > 0.0 {
+            let b = &bodies[last];
+            let (m, c, i) = combine(
+                (b.mass, b.com, body_inertias[last]),
+                (p.mass, tip.pos, Matrix3::zeros()),
+            );
+            bodies[last].mass = m;
+            bodies[last].com = c;
+            body_inertias[last] = i;
+        }
+        if p.displaced_volume > 0.0 {
+            let b = &mut bodies[last];
+            let vol = b.volume + p.displaced_volume;
+            b.cob = (b.cob * b.volume + tip.pos * p.displaced_volume) / vol;
+            b.volume = vol;
+        }
+        for (b, i) in bodies.iter_mut().zip(body_inertias.iter()) {
+            b.inertia_rb = rigid_inertia(b.mass, &b.com, i);
+            b.inertia = b.inertia_rb + b.added_mass;
+        }
+
+        let mut list = Vec::new();
+        for (k, t) in spec.thrusters.iter().enumerate() {
+            let key = |f: &str| format!("thrusters[{k}].{f}");
+            finite(&key("position"), &t.position)?;
+            let direction = unit(&key("direction"), t.direction)?;
+            positive(&key("max_thrust"), t.max_thrust)?;
+            let min = t.min_thrust.unwrap_or(-t.max_thrust);
+            finite(&key("min_thrust"), &[min])?;
+            if min > 0.0 {
+                return Err(ModelError::new(
+                    key("min_thrust"),
+                    "must be ≤ 0 (reverse thrust)",
+                ));
+            }
+            positive(&key("propeller_diameter"), t.propeller_diameter)?;
+            list.push(Thruster {
+                name: t.name.clone(),
+                position: v3(t.position),
+                direction,
+                max_thrust: t.max_thrust,
+                min_thrust: min,
+                disk_area: std::f64::consts::PI * t.propeller_diameter.powi(2) / 4.0,
+            });
+        }
+        let thrusters = Thrusters::new(list, &free_vehicle)?;
+
+        Ok(Model {
+            env,
+            linear_damping: Vector6::from(v.linear_damping),
+            quadratic_damping: Vector6::from(v.quadratic_damping),
+            free_vehicle,
+            bodies,
+            joints,
+            cylinders,
+            tip,
+            thrusters,
+            spec,
+        })
+    }
+
+    /// Number of joints n.
+    pub fn njoints(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Number of free vehicle DOFs.
+    pub fn nfree_vehicle(&self) -> usize {
+        self.free_vehicle.len()
+    }
+
+    /// Number of generalised velocities ζ = [ν_free, q̇].
+    pub fn ndof(&self) -> usize {
+        self.free_vehicle.len() + self.joints.len()
+    }
+
+    /// Index in the full velocity [ν (6), q̇ (n)] of reduced DOF `k`.
+    #[inline]
+    pub fn full_index(&self, k: usize) -> usize {
+        let nf = self.free_vehicle.len();
+        if k < nf {
+            self.free_vehicle[k]
+        } else {
+            6 + k - nf
+        }
+    }
+
+    /// The same model with another payload (mass kg, displaced volume m³) at the tip.
+    pub fn with_payload(&self, mass: f64, volume: f64) -> Result<Model, ModelError> {
+        let mut spec = self.spec.clone();
+        spec.payload.mass = mass;
+        spec.payload.displaced_volume = volume;
+        Model::from_spec(spec)
+    }
+
+    /// Total dry mass (kg) and displaced volume (m³) of the whole system.
+    pub fn totals(&self) -> (f64, f64) {
+        self.bodies
+            .iter()
+            .fold((0.0, 0.0), |(m, v), b| (m + b.mass, v + b.volume))
+    }
+}
+
+/// The TOML table (`[vehicle]`, `[[links]]` ...) that a byte span of `text` falls in.
+fn table_at(text: &str, span: Option<std::ops::Range<usize>>) -> String {
+    let end = span.map(|s| s.start.min(text.len())).unwrap_or(0);
+    text[..end]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|l| l.split('#').next().unwrap_or(l).trim().to_string())
+        .unwrap_or_else(|| "(top level)".into())
+}
+
+/// "(line L, column C)" for a byte span of `text`.
+fn line_hint(text: &str, span: Option<std::ops::Range<usize>>) -> String {
+    match span {
+        Some(s) if s.start <= text.len() => {
+            let before = &text[..s.start];
+            let line = before.matches('\n').count() + 1;
+            let col = before.len() - before.rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
+            format!(" (line {line}, column {col})")
+        }
+        _ => String::new(),
+    }
+}

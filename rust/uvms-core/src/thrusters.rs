@@ -1,0 +1,137 @@
+//! Thrusters: the configuration matrix T (τ_v = T F, paper Eq. 15), the allocation
+//! F = T⁺ τ_v (Eq. 35, Moore–Penrose pseudo-inverse on the free vehicle DOFs), a
+//! saturation that scales all thrusts by one factor so that the produced wrench keeps the
+//! commanded direction, and the actuator-disk power model used wherever energy is reported.
+
+use crate::error::ModelError;
+use nalgebra::{DMatrix, DVector, Vector3};
+
+/// One fixed thruster.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Thruster {
+    pub name: String,
+    /// Body-frame position, m.
+    pub position: Vector3<f64>,
+    /// Unit body-frame direction of positive thrust.
+    pub direction: Vector3<f64>,
+    /// Forward limit (> 0) and reverse limit (≤ 0), N.
+    pub max_thrust: f64,
+    pub min_thrust: f64,
+    /// Propeller disk area A, m².
+    pub disk_area: f64,
+}
+
+/// All thrusters with the matrices derived from them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Thrusters {
+    pub list: Vec<Thruster>,
+    /// T, 6 x k: column j is the body-frame wrench [d_j; r_j × d_j] of unit thrust j.
+    pub config: DMatrix<f64>,
+    /// T⁺ on the free vehicle rows: k x nfree. F = T⁺ τ_free.
+    pub allocation: DMatrix<f64>,
+    /// T restricted to the free rows: nfree x k.
+    pub config_free: DMatrix<f64>,
+}
+
+impl Thrusters {
+    /// Build T and its pseudo-inverse. With thrusters present, the free rows of T must have
+    /// full row rank (every free DOF actuated), or allocation would silently drop a DOF.
+    pub fn new(list: Vec<Thruster>, free: &[usize]) -> Result<Self, ModelError> {
+        let k = list.len();
+        let mut config = DMatrix::zeros(6, k);
+        for (j, t) in list.iter().enumerate() {
+            let m = t.position.cross(&t.direction);
+            for i in 0..3 {
+                config[(i, j)] = t.direction[i];
+                config[(i + 3, j)] = m[i];
+            }
+        }
+        let config_free = DMatrix::from_fn(free.len(), k, |i, j| config[(free[i], j)]);
+        let allocation = if k == 0 {
+            DMatrix::zeros(0, free.len())
+        } else {
+            let svd = config_free.clone().svd(true, true);
+            let smax = svd.singular_values.max();
+            let rank = svd.rank(1e-9 * smax.max(1e-300));
+            if rank < free.len() {
+                return Err(ModelError::new(
+                    "thrusters",
+                    format!(
+                        "the thrusters actuate only {rank} of the {} free vehicle DOFs",
+                        free.len()
+                    ),
+                ));
+            }
+            svd.pseudo_inverse(1e-12 * smax)
+                .map_err(|e| ModelError::new("thrusters", e.to_string()))?
+        };
+        Ok(Self {
+            list,
+            config,
+            allocation,
+            config_free,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.list.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.list.is_empty()
+    }
+
+    /// F = T⁺ τ_free (N), unsaturated. `tau_free`: free-DOF body wrench; `out`: k thrusts.
+    pub fn allocate(&self, tau_free: &[f64], out: &mut [f64]) {
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = (0..tau_free.len())
+                .map(|i| self.allocation[(j, i)] * tau_free[i])
+                .sum();
+        }
+    }
+
+    /// Scale all thrusts by the one factor s ∈ (0, 1] that brings every thrust within its
+    /// limits: the wrench T F keeps its direction. Returns s.
+    pub fn saturate(&self, thrust: &mut [f64]) -> f64 {
+        let mut s: f64 = 1.0;
+        for (t, f) in self.list.iter().zip(thrust.iter()) {
+            if *f > t.max_thrust {
+                s = s.min(t.max_thrust / f);
+            } else if *f < t.min_thrust {
+                s = s.min(t.min_thrust / f);
+            }
+        }
+        if s < 1.0 {
+            thrust.iter_mut().for_each(|f| *f *= s);
+        }
+        s
+    }
+
+    /// τ_free = T_free F: the free-DOF body wrench that thrusts `thrust` produce.
+    pub fn wrench(&self, thrust: &[f64], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = thrust
+                .iter()
+                .enumerate()
+                .map(|(j, f)| self.config_free[(i, j)] * f)
+                .sum();
+        }
+    }
+
+    /// Ideal (actuator-disk, momentum theory) shaft power of each thruster at rest in the
+    /// water, summed: Σ |T_j|^{3/2} / √(2 ρ A_j), W. The one energy model for thrusters.
+    pub fn ideal_power(&self, thrust: &[f64], rho: f64) -> f64 {
+        self.list
+            .iter()
+            .zip(thrust.iter())
+            .map(|(t, f)| f.abs().powf(1.5) / (2.0 * rho * t.disk_area).sqrt())
+            .sum()
+    }
+}
+
+/// Convenience: allocation into a fresh vector (not for the stepping path).
+pub fn allocate_vec(th: &Thrusters, tau_free: &DVector<f64>) -> DVector<f64> {
+    let mut out = DVector::zeros(th.len());
+    th.allocate(tau_free.as_slice(), out.as_mut_slice());
+    out
+}

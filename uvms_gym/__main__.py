@@ -1,0 +1,3 @@
+from uvms_gym.cli import main
+
+raise SystemExit(main())
