@@ -54,6 +54,9 @@ fn vec_arg(obj: &Bound<'_, PyAny>, field: &str, lens: &[usize], what: &str) -> P
     Ok(v)
 }
 
+type Arr1<'py> = Bound<'py, PyArray1<f64>>;
+type Arr2<'py> = Bound<'py, PyArray2<f64>>;
+
 fn model_err(e: uvms_core::ModelError) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
@@ -373,7 +376,7 @@ impl PyModel {
         py: Python<'py>,
         eta: &Bound<'py, PyAny>,
         q: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+    ) -> PyResult<(Arr1<'py>, Arr2<'py>)> {
         let (eta, _) = self.eta_arg(eta)?;
         let q = self.q_arg(q)?;
         self.configure(&eta, &q);
@@ -402,7 +405,7 @@ impl PyModel {
         py: Python<'py>,
         eta: &Bound<'py, PyAny>,
         q: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    ) -> PyResult<(Arr1<'py>, Arr1<'py>)> {
         let (eta, _) = self.eta_arg(eta)?;
         let q = self.q_arg(q)?;
         self.configure(&eta, &q);
@@ -508,11 +511,7 @@ impl PyModel {
         dt: f64,
         substeps: usize,
         integrator: &str,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<f64>>,
-    )> {
+    ) -> PyResult<(Arr1<'py>, Arr1<'py>, Arr1<'py>)> {
         let (eta, full) = self.eta_arg(eta)?;
         let q = self.q_arg(q)?;
         let zeta = self.zeta_arg(zeta, "zeta", "[nu_free (body frame), qdot]")?;
