@@ -1,0 +1,498 @@
+//! Physics checks of the coupled dynamics: mass-matrix properties, RNEA/CRBA/forward
+//! consistency, the power balance (Ṁ − 2C skew), energy conservation and dissipation,
+//! Jacobian by finite differences, and closed-form cases.
+
+use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
+use uvms_core::dynamics::{self, Terms};
+use uvms_core::kinematics;
+use uvms_core::spec::ModelSpec;
+use uvms_core::{Data, Integrator, Model, State, Stepper};
+
+/// Small deterministic generator (tests must be reproducible).
+struct Rng(u64);
+impl Rng {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        lo + (hi - lo) * ((self.0 >> 11) as f64 / (1u64 << 53) as f64)
+    }
+    fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
+        (0..n).map(|_| self.uniform(-scale, scale)).collect()
+    }
+}
+
+fn presets() -> Vec<Model> {
+    ["paper-planar", "paper-6dof"]
+        .iter()
+        .map(|n| Model::preset(n).unwrap())
+        .collect()
+}
+
+fn random_state(model: &Model, rng: &mut Rng) -> State {
+    let mut eta = [0.0; 6];
+    for &i in &model.free_vehicle {
+        eta[i] = if i < 3 {
+            rng.uniform(-2.0, 2.0)
+        } else {
+            rng.uniform(-1.0, 1.0)
+        };
+    }
+    State::from_eta(
+        &eta,
+        &rng.vec(model.njoints(), 1.4),
+        &rng.vec(model.ndof(), 0.8),
+    )
+}
+
+fn configure(model: &Model, data: &mut Data, s: &State) {
+    let rot = s.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(model, data, &s.position, &rot, s.q.as_slice());
+}
+
+/// The configuration reached by moving with constant ζ for time h (first order, exact
+/// tangent): used for finite differences along the motion.
+fn flow(model: &Model, s: &State, h: f64) -> State {
+    let mut full = vec![0.0; 6 + model.njoints()];
+    dynamics::expand(model, s.zeta.as_slice(), &mut full);
+    let v = Vector3::new(full[0], full[1], full[2]);
+    let w = Vector3::new(full[3], full[4], full[5]);
+    let mut out = s.clone();
+    out.position += s.attitude * v * h;
+    out.attitude = s.attitude * UnitQuaternion::from_scaled_axis(w * h);
+    let nf = model.nfree_vehicle();
+    for i in 0..model.njoints() {
+        out.q[i] += h * s.zeta[nf + i];
+    }
+    out
+}
+
+/// A copy with every dissipative and fluid-motion term off (damping, drag, current).
+fn conservative(model: &Model) -> Model {
+    let mut spec: ModelSpec = model.spec.clone();
+    spec.vehicle.linear_damping = [0.0; 6];
+    spec.vehicle.quadratic_damping = [0.0; 6];
+    spec.environment.current = [0.0; 3];
+    for l in &mut spec.links {
+        l.drag_coefficient = 0.0;
+        l.skin_friction_coefficient = 0.0;
+    }
+    Model::from_spec(spec).unwrap()
+}
+
+#[test]
+fn mass_matrix_is_symmetric_positive_definite() {
+    let mut rng = Rng(1);
+    for model in presets() {
+        let mut data = Data::new(&model);
+        for _ in 0..50 {
+            let s = random_state(&model, &mut rng);
+            configure(&model, &mut data, &s);
+            dynamics::crba(&model, &mut data);
+            let m = data.mass.clone();
+            assert!((&m - m.transpose()).norm() <= 1e-12 * m.norm());
+            let eig = m.clone().symmetric_eigen().eigenvalues;
+            assert!(eig.min() > 0.0, "{}: eigenvalues {eig}", model.spec.name);
+        }
+    }
+}
+
+#[test]
+fn crba_equals_rnea_column_by_column() {
+    let mut rng = Rng(2);
+    for model in presets() {
+        let n = model.ndof();
+        let mut data = Data::new(&model);
+        for _ in 0..20 {
+            let s = random_state(&model, &mut rng);
+            configure(&model, &mut data, &s);
+            dynamics::crba(&model, &mut data);
+            let m = data.mass.clone();
+            let zero = vec![0.0; n];
+            let mut col = vec![0.0; n];
+            for k in 0..n {
+                let mut e = vec![0.0; n];
+                e[k] = 1.0;
+                dynamics::rnea(&model, &mut data, &zero, &e, Terms::INERTIA, &mut col);
+                for r in 0..n {
+                    assert!(
+                        (col[r] - m[(r, k)]).abs() <= 1e-12 * m.norm(),
+                        "{}: M[{r},{k}] = {} vs RNEA {}",
+                        model.spec.name,
+                        m[(r, k)],
+                        col[r]
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn inverse_of_forward_dynamics_is_identity() {
+    let mut rng = Rng(3);
+    for model in presets() {
+        let n = model.ndof();
+        let mut data = Data::new(&model);
+        for _ in 0..50 {
+            let s = random_state(&model, &mut rng);
+            configure(&model, &mut data, &s);
+            let tau = rng.vec(n, 200.0);
+            let mut acc = vec![0.0; n];
+            dynamics::forward(&model, &mut data, s.zeta.as_slice(), &tau, &mut acc).unwrap();
+            let mut back = vec![0.0; n];
+            dynamics::rnea(
+                &model,
+                &mut data,
+                s.zeta.as_slice(),
+                &acc,
+                Terms::ALL,
+                &mut back,
+            );
+            for k in 0..n {
+                assert!((back[k] - tau[k]).abs() < 1e-9, "{k}: {back:?} vs {tau:?}");
+            }
+        }
+    }
+}
+
+/// Power balance equivalent to Ṁ − 2C skew-symmetric: ζᵀ C(ζ) ζ = ½ ζᵀ Ṁ ζ, with C ζ the
+/// velocity terms of RNEA (damping off) and Ṁ by central differences along the motion.
+/// Checked for the rigid + added-mass system.
+#[test]
+fn coriolis_power_balance() {
+    let mut rng = Rng(4);
+    for model in presets().iter().map(conservative) {
+        let n = model.ndof();
+        let mut data = Data::new(&model);
+        for _ in 0..20 {
+            let s = random_state(&model, &mut rng);
+            let h = 1e-5;
+            let mut mdot = DMatrix::zeros(n, n);
+            for (sign, st) in [(1.0, flow(&model, &s, h)), (-1.0, flow(&model, &s, -h))] {
+                configure(&model, &mut data, &st);
+                dynamics::crba(&model, &mut data);
+                mdot += &data.mass * (sign / (2.0 * h));
+            }
+            configure(&model, &mut data, &s);
+            let mut c = vec![0.0; n];
+            let zero = vec![0.0; n];
+            let motion_only = Terms {
+                motion: true,
+                restoring: false,
+            };
+            dynamics::rnea(
+                &model,
+                &mut data,
+                s.zeta.as_slice(),
+                &zero,
+                motion_only,
+                &mut c,
+            );
+            let z = &s.zeta;
+            let lhs = z.dot(&DVector::from_column_slice(&c));
+            let rhs = 0.5 * z.dot(&(&mdot * z));
+            let scale = z.dot(&(&data.mass * z)).max(1e-9);
+            assert!(
+                (lhs - rhs).abs() < 1e-7 * scale,
+                "{}: ζᵀCζ = {lhs}, ½ζᵀṀζ = {rhs}",
+                model.spec.name
+            );
+        }
+    }
+}
+
+fn max_energy_drift(model: &Model, s0: &State, dt: f64, t_end: f64) -> f64 {
+    let mut stepper = Stepper::new(model);
+    let mut data = Data::new(model);
+    let e0 = uvms_core::integrate::mechanical_energy(model, &mut data, s0);
+    let mut s = s0.clone();
+    let tau = vec![0.0; model.ndof()];
+    let mut worst: f64 = 0.0;
+    let steps = (t_end / dt).round() as usize;
+    for _ in 0..steps {
+        stepper
+            .step(model, &mut s, &tau, dt, Integrator::Rk4)
+            .unwrap();
+        let e = uvms_core::integrate::mechanical_energy(model, &mut data, &s);
+        worst = worst.max((e - e0).abs());
+    }
+    worst
+}
+
+#[test]
+fn energy_is_conserved_at_fourth_order_without_damping() {
+    for model in presets().iter().map(conservative) {
+        let mut rng = Rng(5);
+        let s0 = random_state(&model, &mut rng);
+        let d1 = max_energy_drift(&model, &s0, 0.02, 2.0);
+        let d2 = max_energy_drift(&model, &s0, 0.01, 2.0);
+        let ratio = d1 / d2;
+        // RK4: halving dt divides the drift by ~16.
+        assert!(
+            ratio > 11.0 && ratio < 24.0,
+            "{}: drift {d1:.3e} -> {d2:.3e}, ratio {ratio:.2}",
+            model.spec.name
+        );
+        // Relative to the kinetic energy exchanged (the potential's zero is arbitrary).
+        let mut data = Data::new(&model);
+        configure(&model, &mut data, &s0);
+        dynamics::crba(&model, &mut data);
+        let t0 = dynamics::kinetic_energy(&data, s0.zeta.as_slice());
+        assert!(
+            d2 < 1e-5 * t0,
+            "{}: drift {d2:.3e} J of T0 = {t0:.3e} J",
+            model.spec.name
+        );
+    }
+}
+
+#[test]
+fn energy_never_increases_with_damping() {
+    let mut rng = Rng(6);
+    for model in presets() {
+        let s0 = random_state(&model, &mut rng);
+        let mut stepper = Stepper::new(&model);
+        let mut data = Data::new(&model);
+        let mut s = s0.clone();
+        let tau = vec![0.0; model.ndof()];
+        let mut e_prev = uvms_core::integrate::mechanical_energy(&model, &mut data, &s);
+        let e0 = e_prev;
+        for _ in 0..500 {
+            stepper
+                .step(&model, &mut s, &tau, 0.005, Integrator::Rk4)
+                .unwrap();
+            let e = uvms_core::integrate::mechanical_energy(&model, &mut data, &s);
+            assert!(
+                e <= e_prev + 1e-10 * e0.abs().max(1.0),
+                "{}: energy rose {e_prev} -> {e}",
+                model.spec.name
+            );
+            e_prev = e;
+        }
+        assert!(e_prev < e0, "damping dissipated nothing");
+    }
+}
+
+#[test]
+fn jacobian_matches_finite_differences() {
+    let mut rng = Rng(7);
+    for model in presets() {
+        let n = model.ndof();
+        let mut data = Data::new(&model);
+        for _ in 0..20 {
+            let s = random_state(&model, &mut rng);
+            configure(&model, &mut data, &s);
+            let mut j = DMatrix::zeros(6, n);
+            kinematics::jacobian(&model, &data, &mut j);
+            let twist = &j * &s.zeta;
+            let h = 1e-6;
+            configure(&model, &mut data, &flow(&model, &s, h));
+            let p1 = kinematics::end_effector(&model, &data);
+            configure(&model, &mut data, &flow(&model, &s, -h));
+            let p0 = kinematics::end_effector(&model, &data);
+            let v = (p1.pos - p0.pos) / (2.0 * h);
+            // ω from the skew part of R1 R0ᵀ ≈ exp([ω] 2h) (acos-based angle extraction
+            // is ill-conditioned for tiny rotations).
+            let dr = p1.rot * p0.rot.transpose();
+            let w = Vector3::new(
+                dr[(2, 1)] - dr[(1, 2)],
+                dr[(0, 2)] - dr[(2, 0)],
+                dr[(1, 0)] - dr[(0, 1)],
+            ) / (4.0 * h);
+            for k in 0..3 {
+                assert!(
+                    (twist[k] - v[k]).abs() < 1e-6,
+                    "{}: lin {k}: {} vs {}",
+                    model.spec.name,
+                    twist[k],
+                    v[k]
+                );
+                assert!(
+                    (twist[k + 3] - w[k]).abs() < 1e-6,
+                    "{}: ang {k}: {} vs {}",
+                    model.spec.name,
+                    twist[k + 3],
+                    w[k]
+                );
+            }
+        }
+    }
+}
+
+/// A fixed-base model with one neutrally buoyant cylinder link (CG = CB) on a y-axis joint.
+fn single_link(cd: f64, free: &[&str]) -> Model {
+    let toml = format!(
+        r#"
+name = "single-link"
+[environment]
+water_density = 1000.0
+[vehicle]
+mass = 50.0
+inertia = [[5.0, 0.0, 0.0], [0.0, 5.0, 0.0], [0.0, 0.0, 5.0]]
+displaced_volume = 0.05
+added_mass = [[0.0,0.0,0.0,0.0,0.0,0.0],[0.0,0.0,0.0,0.0,0.0,0.0],[0.0,0.0,0.0,0.0,0.0,0.0],
+              [0.0,0.0,0.0,0.0,0.0,0.0],[0.0,0.0,0.0,0.0,0.0,0.0],[0.0,0.0,0.0,0.0,0.0,0.0]]
+free_dofs = {free:?}
+[[links]]
+name = "l"
+joint_origin_xyz = [0.0, 0.0, 0.0]
+joint_axis = [0.0, 1.0, 0.0]
+joint_limits = [-3.0, 3.0]
+max_torque = 100.0
+length = 0.8
+mass = 4.0
+center_of_mass = [0.0, 0.0, 0.4]
+inertia = [[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.01]]
+diameter = 0.1
+displaced_volume = 0.004
+center_of_buoyancy = [0.0, 0.0, 0.4]
+drag_coefficient = {cd}
+"#
+    );
+    Model::from_toml_str(&toml, "single-link").unwrap()
+}
+
+#[test]
+fn rotating_cylinder_drag_moment_closed_form() {
+    let cd = 1.2;
+    let model = single_link(cd, &[]);
+    let mut data = Data::new(&model);
+    let (rho, d, l) = (model.env.rho, 0.1_f64, 0.8_f64);
+    for omega in [0.5, -1.5, 3.0] {
+        for q in [0.0, 0.7] {
+            let s = State::from_eta(&[0.0; 6], &[q], &[omega]);
+            configure(&model, &mut data, &s);
+            dynamics::bias(&model, &mut data, s.zeta.as_slice());
+            let exact = 0.5 * rho * cd * d * omega * omega.abs() * l.powi(4) / 4.0;
+            // bias = C + D + G: no Coriolis torque about a fixed axis, no restoring torque
+            // (neutral, CG = CB), so the bias is the drag moment, opposing the motion.
+            assert!(
+                (data.bias[0] - exact).abs() < 1e-9 * exact.abs(),
+                "ω = {omega}: {} vs {exact}",
+                data.bias[0]
+            );
+        }
+    }
+}
+
+#[test]
+fn neutrally_buoyant_body_at_rest_stays_at_rest() {
+    for free in [
+        &["surge", "heave", "pitch"][..],
+        &["surge", "sway", "heave", "roll", "pitch", "yaw"][..],
+    ] {
+        let model = single_link(1.0, free);
+        let mut stepper = Stepper::new(&model);
+        let mut s = State::from_eta(
+            &[1.0, -2.0, 5.0, 0.1, -0.3, 0.4],
+            &[0.6],
+            &vec![0.0; model.ndof()],
+        );
+        // Vehicle CG = CB (origin) and W = B; link CG = CB, W = B.
+        let tau = vec![0.0; model.ndof()];
+        let s0 = s.clone();
+        stepper
+            .advance(&model, &mut s, &tau, 5.0, 250, Integrator::Rk4)
+            .unwrap();
+        assert!(s.zeta.norm() < 1e-12, "{}", s.zeta);
+        assert!((s.position - s0.position).norm() < 1e-12);
+        assert!((s.q[0] - s0.q[0]).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn bottom_heavy_vehicle_returns_level() {
+    // The paper-6dof vehicle alone (no arm), CG 5 cm below CB: tilted, it rights itself.
+    let mut spec = Model::preset("paper-6dof").unwrap().spec;
+    spec.links.clear();
+    spec.vehicle.displaced_volume = spec.vehicle.mass / spec.environment.water_density;
+    let model = Model::from_spec(spec).unwrap();
+    let mut stepper = Stepper::new(&model);
+    let mut s = State::from_eta(&[0.0, 0.0, 0.0, 0.4, -0.5, 0.0], &[], &[0.0; 6]);
+    let tau = [0.0; 6];
+    stepper
+        .advance(&model, &mut s, &tau, 60.0, 3000, Integrator::Rk4)
+        .unwrap();
+    let eta = s.eta();
+    assert!(
+        eta[3].abs() < 0.01 && eta[4].abs() < 0.01,
+        "roll {} pitch {}",
+        eta[3],
+        eta[4]
+    );
+    assert!(s.position.norm() < 0.05, "drifted to {}", s.position);
+}
+
+#[test]
+fn toml_round_trip() {
+    for model in presets() {
+        let again = Model::from_toml_str(&model.to_toml(), "roundtrip").unwrap();
+        assert_eq!(again, model);
+    }
+}
+
+#[test]
+fn thruster_allocation_and_saturation() {
+    for model in presets() {
+        let th = &model.thrusters;
+        let nf = model.nfree_vehicle();
+        let mut rng = Rng(8);
+        for _ in 0..20 {
+            let tau = rng.vec(nf, 300.0);
+            let mut f = vec![0.0; th.len()];
+            th.allocate(&tau, &mut f);
+            let mut back = vec![0.0; nf];
+            th.wrench(&f, &mut back);
+            for k in 0..nf {
+                assert!((back[k] - tau[k]).abs() < 1e-9, "T T⁺ τ ≠ τ");
+            }
+            // Saturation: within limits and the wrench keeps its direction.
+            let big: Vec<f64> = tau.iter().map(|x| x * 10.0).collect();
+            th.allocate(&big, &mut f);
+            let s = th.saturate(&mut f);
+            for (t, fi) in th.list.iter().zip(&f) {
+                assert!(*fi <= t.max_thrust + 1e-9 && *fi >= t.min_thrust - 1e-9);
+            }
+            th.wrench(&f, &mut back);
+            for k in 0..nf {
+                assert!((back[k] - s * big[k]).abs() < 1e-9 * big[k].abs().max(1.0));
+            }
+        }
+    }
+}
+
+#[test]
+fn invalid_models_are_rejected_with_the_key() {
+    let base = Model::preset("paper-planar").unwrap().to_toml();
+    let cases = [
+        ("mass = 80.5", "mass = -1.0", "vehicle.mass"),
+        (
+            "joint_axis = [0.0, 1.0, 0.0]",
+            "joint_axis = [0.0, 2.0, 0.0]",
+            "links[0].joint_axis",
+        ),
+        (
+            "free_dofs = [\"surge\", \"heave\", \"pitch\"]",
+            "free_dofs = [\"surge\", \"dive\"]",
+            "vehicle.free_dofs",
+        ),
+    ];
+    for (from, to, key) in cases {
+        assert!(base.contains(from), "fixture drifted: {from}");
+        let bad = base.replacen(from, to, 1);
+        let err = Model::from_toml_str(&bad, "bad.toml").unwrap_err();
+        assert_eq!(err.key, key, "{err}");
+        assert_eq!(err.source_name, "bad.toml");
+    }
+    let err =
+        Model::from_toml_str("name = \"x\"\n[vehicle]\nmass = 1.0\n", "short.toml").unwrap_err();
+    assert!(err.message.contains("missing field"), "{err}");
+    let err = Model::from_toml_str(
+        &base.replacen("mass = 80.5", "mass = 80.5\nmas = 1.0", 1),
+        "typo.toml",
+    )
+    .unwrap_err();
+    assert!(err.message.contains("unknown field"), "{err}");
+}
