@@ -27,7 +27,7 @@ pub struct Environment {
 }
 
 /// Inertial and hydrostatic properties of one body, in its own frame.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Body {
     /// Mass, kg (payload included for the last link).
     pub mass: f64,
@@ -43,6 +43,35 @@ pub struct Body {
     pub added_mass: Matrix6<f64>,
     /// `inertia_rb + added_mass`.
     pub inertia: Matrix6<f64>,
+}
+
+/// A per-environment variation of a model (see [`Model::apply_variation`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Variation {
+    /// Payload added at the tool-frame origin, kg and m³.
+    pub payload_mass: f64,
+    pub payload_volume: f64,
+    /// Factor on the vehicle's linear and quadratic damping.
+    pub damping_scale: f64,
+    /// Factor on every body's added mass.
+    pub added_mass_scale: f64,
+    /// Factor on every link's cross-flow drag coefficient.
+    pub link_drag_scale: f64,
+    /// Current, earth frame, m/s.
+    pub current: Vector3<f64>,
+}
+
+impl Default for Variation {
+    fn default() -> Self {
+        Self {
+            payload_mass: 0.0,
+            payload_volume: 0.0,
+            damping_scale: 1.0,
+            added_mass_scale: 1.0,
+            link_drag_scale: 1.0,
+            current: Vector3::zeros(),
+        }
+    }
 }
 
 /// A revolute joint.
@@ -155,18 +184,25 @@ fn rotational_inertia(key: &str, a: [[f64; 3]; 3]) -> Result<Matrix3<f64>, Model
     Ok(m)
 }
 
-/// Combine two point-like inertial bodies (mass, CoM, inertia about CoM) into one.
-fn combine(
-    (m1, c1, i1): (f64, Vector3<f64>, Matrix3<f64>),
-    (m2, c2, i2): (f64, Vector3<f64>, Matrix3<f64>),
-) -> (f64, Vector3<f64>, Matrix3<f64>) {
-    let m = m1 + m2;
-    let c = (c1 * m1 + c2 * m2) / m;
-    let shift = |mi: f64, d: Vector3<f64>| {
-        (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * mi
-    };
-    let i = i1 + shift(m1, c1 - c) + i2 + shift(m2, c2 - c);
-    (m, c, i)
+impl Body {
+    /// This body with a point mass `mass` (kg) and a displaced volume `volume` (m³) added
+    /// at `at` (body frame): mass, centre of gravity, rigid inertia, volume and centre of
+    /// buoyancy are updated; the added mass is unchanged.
+    pub fn with_point_load(&self, mass: f64, volume: f64, at: &Vector3<f64>) -> Body {
+        let mut b = *self;
+        if mass > 0.0 {
+            // The rigid spatial inertia at the frame origin is additive.
+            b.inertia_rb += rigid_inertia(mass, at, &Matrix3::zeros());
+            b.com = (b.com * b.mass + at * mass) / (b.mass + mass);
+            b.mass += mass;
+        }
+        if volume > 0.0 {
+            b.cob = (b.cob * b.volume + at * volume) / (b.volume + volume);
+            b.volume += volume;
+        }
+        b.inertia = b.inertia_rb + b.added_mass;
+        b
+    }
 }
 
 impl Model {
@@ -364,31 +400,16 @@ impl Model {
             (None, None) => Pose::identity(),
         };
 
+        for (b, i) in bodies.iter_mut().zip(body_inertias.iter()) {
+            b.inertia_rb = rigid_inertia(b.mass, &b.com, i);
+            b.inertia = b.inertia_rb + b.added_mass;
+        }
         // Payload: a point mass (and volume) at the end-effector origin of the last body.
         let p = &spec.payload;
         non_negative("payload.mass", &[p.mass])?;
         non_negative("payload.displaced_volume", &[p.displaced_volume])?;
         let last = bodies.len() - 1;
-        if p.mass > 0.0 {
-            let b = &bodies[last];
-            let (m, c, i) = combine(
-                (b.mass, b.com, body_inertias[last]),
-                (p.mass, tip.pos, Matrix3::zeros()),
-            );
-            bodies[last].mass = m;
-            bodies[last].com = c;
-            body_inertias[last] = i;
-        }
-        if p.displaced_volume > 0.0 {
-            let b = &mut bodies[last];
-            let vol = b.volume + p.displaced_volume;
-            b.cob = (b.cob * b.volume + tip.pos * p.displaced_volume) / vol;
-            b.volume = vol;
-        }
-        for (b, i) in bodies.iter_mut().zip(body_inertias.iter()) {
-            b.inertia_rb = rigid_inertia(b.mass, &b.com, i);
-            b.inertia = b.inertia_rb + b.added_mass;
-        }
+        bodies[last] = bodies[last].with_point_load(p.mass, p.displaced_volume, &tip.pos);
 
         let mut list = Vec::new();
         for (k, t) in spec.thrusters.iter().enumerate() {
@@ -462,6 +483,27 @@ impl Model {
         spec.payload.mass = mass;
         spec.payload.displaced_volume = volume;
         Model::from_spec(spec)
+    }
+
+    /// Overwrite this model's variable parameters with `base`'s, varied by `v` (payload,
+    /// hydrodynamic scales, current), without allocating. `self` must be a clone of `base`
+    /// (same structure). `spec` is left as `base`'s: a varied model is a simulation
+    /// instance, not a description to write back.
+    pub fn apply_variation(&mut self, base: &Model, v: &Variation) {
+        self.env.current = v.current;
+        self.linear_damping = base.linear_damping * v.damping_scale;
+        self.quadratic_damping = base.quadratic_damping * v.damping_scale;
+        for (b, bb) in self.bodies.iter_mut().zip(base.bodies.iter()) {
+            *b = *bb;
+            b.added_mass = bb.added_mass * v.added_mass_scale;
+            b.inertia = b.inertia_rb + b.added_mass;
+        }
+        let last = self.bodies.len() - 1;
+        self.bodies[last] =
+            self.bodies[last].with_point_load(v.payload_mass, v.payload_volume, &base.tip.pos);
+        for (c, cb) in self.cylinders.iter_mut().zip(base.cylinders.iter()) {
+            c.drag_coefficient = cb.drag_coefficient * v.link_drag_scale;
+        }
     }
 
     /// Total dry mass (kg) and displaced volume (m³) of the whole system.
