@@ -66,11 +66,20 @@ class Model:
     def thrust_limits(self) -> F64:
         """(k, 2) [min (reverse, <= 0), max], N."""
     @property
+    def thruster_positions(self) -> F64:
+        """(k, 3) body-frame positions, m."""
+    @property
+    def thruster_directions(self) -> F64:
+        """(k, 3) body-frame unit directions of positive thrust."""
+    @property
     def thrust_matrix(self) -> F64:
         """(6, k) T: body-frame wrench [force; moment] at the CB per unit thrust."""
     @property
     def totals(self) -> tuple[float, float]:
         """(dry mass kg, displaced volume m^3) of the whole system incl. payload."""
+    @property
+    def hull_size(self) -> tuple[float, float, float] | None:
+        """Hull box [length, width, height], m (drawing only)."""
     @property
     def water_density(self) -> float: ...
     @property

@@ -6,6 +6,7 @@
 //! vehicle's centre of buoyancy (x forward, y starboard, z down); twists and wrenches
 //! linear-first; generalised velocity ζ = [ν_free, q̇] with ν in the body frame.
 
+pub mod batch;
 pub mod data;
 pub mod dynamics;
 pub mod error;
@@ -16,6 +17,7 @@ pub mod model;
 pub mod presets;
 pub mod spatial;
 pub mod spec;
+pub mod task;
 pub mod thrusters;
 
 pub use data::Data;

@@ -96,6 +96,9 @@ pub struct VehicleSpec {
     /// Vehicle DOFs that move: any of `surge sway heave roll pitch yaw`. The rest are held
     /// at zero velocity (the paper's planar model: `["surge", "heave", "pitch"]`).
     pub free_dofs: Vec<String>,
+    /// Hull box [length, width, height], m, centred on the body origin: drawing only.
+    #[serde(default)]
+    pub hull_size: Option<[f64; 3]>,
 }
 
 /// One revolute joint and the link it moves. Link frame = joint frame, origin on the

@@ -1,6 +1,8 @@
 //! Python bindings of uvms-core (`uvms_gym._core`): conversion and validation of inputs
 //! only; every computation lives in uvms-core.
 
+mod batch;
+
 use nalgebra::{DMatrix, Matrix3};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods};
@@ -79,14 +81,14 @@ fn m3_out<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Bound<'py, PyArray2<f64>> {
 
 /// A UVMS model (immutable) with its own scratch. See `uvms_gym/_core.pyi`.
 #[pyclass(name = "Model", module = "uvms_gym._core")]
-struct PyModel {
-    model: Model,
+pub(crate) struct PyModel {
+    pub(crate) model: Model,
     data: Data,
     stepper: Stepper,
 }
 
 impl PyModel {
-    fn wrap(model: Model) -> Self {
+    pub(crate) fn wrap(model: Model) -> Self {
         let data = Data::new(&model);
         let stepper = Stepper::new(&model);
         Self {
@@ -249,6 +251,18 @@ impl PyModel {
         })
         .into_pyarray(py)
     }
+    /// (k, 3) thruster positions, body frame, m.
+    #[getter]
+    fn thruster_positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let t = &self.model.thrusters.list;
+        Array2::from_shape_fn((t.len(), 3), |(i, c)| t[i].position[c]).into_pyarray(py)
+    }
+    /// (k, 3) unit thrust directions, body frame.
+    #[getter]
+    fn thruster_directions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let t = &self.model.thrusters.list;
+        Array2::from_shape_fn((t.len(), 3), |(i, c)| t[i].direction[c]).into_pyarray(py)
+    }
     /// T (6, k): body-frame wrench of unit thrusts.
     #[getter]
     fn thrust_matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
@@ -258,6 +272,11 @@ impl PyModel {
     #[getter]
     fn totals(&self) -> (f64, f64) {
         self.model.totals()
+    }
+    /// Hull box [length, width, height], m (drawing only), if the model gives one.
+    #[getter]
+    fn hull_size(&self) -> Option<[f64; 3]> {
+        self.model.spec.vehicle.hull_size
     }
     #[getter]
     fn water_density(&self) -> f64 {
@@ -563,6 +582,7 @@ impl PyModel {
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyModel>()?;
+    batch::register(m)?;
     m.add(
         "PRESETS",
         uvms_core::presets::PRESETS

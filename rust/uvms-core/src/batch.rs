@@ -1,0 +1,666 @@
+//! A batch of N `UVMS-v0` environments, stored structure-of-arrays and stepped in parallel
+//! with rayon. One call steps every environment; results go into caller-owned buffers.
+//!
+//! Determinism: environment `i` draws only from its own random stream (seeded by the
+//! caller, Gymnasium-style `seed + i`), and its computation never reads another
+//! environment, so its trajectory does not depend on the batch size or thread count.
+//! A diverging environment (non-finite state, failed dynamics, runaway speed) is restored
+//! to its last finite state, flagged `diverged` and terminated; the others go on.
+
+use crate::integrate::{Integrator, State, Stepper};
+use crate::kinematics;
+use crate::model::Model;
+use crate::task::{self, ActionMode, TaskConfig, TipLine, INFO_FIELDS};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+use std::sync::Mutex;
+
+/// What a batched step does with an environment whose episode ended (Gymnasium's
+/// `AutoresetMode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Autoreset {
+    /// The step after the end resets it (the action is ignored, reward 0).
+    NextStep,
+    /// It is reset in the same step; its last observation and info go to `final_*`.
+    SameStep,
+}
+
+/// Number of info columns per environment (see [`INFO_FIELDS`]).
+pub const NINFO: usize = INFO_FIELDS.len();
+
+/// Per-environment bookkeeping (small, not numeric state).
+#[derive(Clone, Debug)]
+struct Meta {
+    time: f64,
+    steps: u64,
+    line: TipLine,
+    rng: Pcg64Mcg,
+    needs_reset: bool,
+    payload: f64,
+}
+
+/// Per-thread scratch: stepping allocates nothing.
+struct Worker {
+    stepper: Stepper,
+    state: State,
+    backup: State,
+    tau: Vec<f64>,
+    thrust: Vec<f64>,
+    tau_v: Vec<f64>,
+}
+
+impl Worker {
+    fn new(model: &Model) -> Self {
+        Self {
+            stepper: Stepper::new(model),
+            state: State::zeros(model),
+            backup: State::zeros(model),
+            tau: vec![0.0; model.ndof()],
+            thrust: vec![0.0; model.thrusters.len()],
+            tau_v: vec![0.0; model.nfree_vehicle()],
+        }
+    }
+}
+
+/// Mutable views of one environment's model and state slots in the batch arrays.
+struct EnvMut<'a> {
+    model: &'a mut Model,
+    slots: Slots<'a>,
+}
+
+struct Slots<'a> {
+    pos: &'a mut [f64],
+    att: &'a mut [f64],
+    q: &'a mut [f64],
+    zeta: &'a mut [f64],
+    prev_action: &'a mut [f64],
+    thrust: &'a mut [f64],
+    meta: &'a mut Meta,
+}
+
+/// The per-environment arrays (structure of arrays).
+struct Arrays {
+    models: Vec<Model>,
+    /// (N, 3) positions, (N, 4) attitude quaternions [w, x, y, z], (N, n) joints,
+    /// (N, ndof) velocities, (N, action_dim) previous actions.
+    pos: Vec<f64>,
+    att: Vec<f64>,
+    q: Vec<f64>,
+    zeta: Vec<f64>,
+    prev_action: Vec<f64>,
+    /// (N, k) thrusts applied in the last step, N.
+    thrust: Vec<f64>,
+    meta: Vec<Meta>,
+}
+
+impl Arrays {
+    /// Parallel mutable views, one per environment (no allocation).
+    fn views(
+        &mut self,
+        n: usize,
+        nd: usize,
+        na: usize,
+        nt: usize,
+    ) -> impl IndexedParallelIterator<Item = EnvMut<'_>> {
+        (
+            self.models.par_iter_mut(),
+            self.pos.par_chunks_mut(3),
+            self.att.par_chunks_mut(4),
+            self.q.par_chunks_mut(n),
+            self.zeta.par_chunks_mut(nd),
+            self.prev_action.par_chunks_mut(na),
+            self.thrust.par_chunks_mut(nt),
+            self.meta.par_iter_mut(),
+        )
+            .into_par_iter()
+            .map(
+                |(model, pos, att, q, zeta, prev_action, thrust, meta)| EnvMut {
+                    model,
+                    slots: Slots {
+                        pos,
+                        att,
+                        q,
+                        zeta,
+                        prev_action,
+                        thrust,
+                        meta,
+                    },
+                },
+            )
+    }
+}
+
+/// Output rows of one environment.
+struct RowOut<'a> {
+    obs: &'a mut [f32],
+    reward: &'a mut f64,
+    terminated: &'a mut bool,
+    truncated: &'a mut bool,
+    info: &'a mut [f64],
+    final_obs: &'a mut [f32],
+    final_info: &'a mut [f64],
+    ended: &'a mut bool,
+}
+
+/// Caller-owned output buffers of a batched step (row-major, one row per environment).
+pub struct StepBuffers<'a> {
+    /// (N, obs_dim) observations.
+    pub obs: &'a mut [f32],
+    /// (N,) rewards.
+    pub reward: &'a mut [f64],
+    /// (N,) termination and truncation flags.
+    pub terminated: &'a mut [bool],
+    pub truncated: &'a mut [bool],
+    /// (N, NINFO) info columns.
+    pub info: &'a mut [f64],
+    /// SAME_STEP: (N, obs_dim) and (N, NINFO) of environments that ended this step,
+    /// flagged in `ended` (N,). Untouched in NEXT_STEP mode.
+    pub final_obs: &'a mut [f32],
+    pub final_info: &'a mut [f64],
+    pub ended: &'a mut [bool],
+}
+
+/// N environments of one model.
+pub struct Batch {
+    cfg: TaskConfig,
+    autoreset: Autoreset,
+    base: Model,
+    arrays: Arrays,
+    workers: Vec<Mutex<Worker>>,
+    pool: rayon::ThreadPool,
+    obs_dim: usize,
+    action_dim: usize,
+}
+
+impl Batch {
+    /// A batch of `num_envs` environments of `model` (its payload is the base on which the
+    /// random payload is added), `num_threads` workers (0 = all cores).
+    pub fn new(
+        model: Model,
+        cfg: TaskConfig,
+        num_envs: usize,
+        num_threads: usize,
+        autoreset: Autoreset,
+    ) -> Result<Batch, String> {
+        cfg.validate()?;
+        if num_envs == 0 {
+            return Err("num_envs: expected an integer >= 1".into());
+        }
+        if model.njoints() == 0 || model.thrusters.is_empty() {
+            return Err(format!(
+                "model `{}`: the task needs an arm and thrusters",
+                model.spec.name
+            ));
+        }
+        if cfg.action_mode != ActionMode::Torque {
+            return Err(format!(
+                "action_mode {:?} is not available yet (it needs the paper's controller)",
+                cfg.action_mode
+            ));
+        }
+        let threads = if num_threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            num_threads
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| format!("num_threads: {e}"))?;
+        let (n, nd) = (model.njoints(), model.ndof());
+        let action_dim = model.thrusters.len() + n;
+        let obs_dim = task::obs_layout(&model, action_dim)
+            .last()
+            .map_or(0, |(_, at, len)| at + len);
+        let meta = Meta {
+            time: 0.0,
+            steps: 0,
+            line: TipLine {
+                start: crate::spatial::Pose::identity(),
+                dp: Vector3::zeros(),
+                dr: Vector3::zeros(),
+                duration: 1.0,
+            },
+            rng: Pcg64Mcg::seed_from_u64(0),
+            needs_reset: true,
+            payload: 0.0,
+        };
+        let mut meta = vec![meta; num_envs];
+        for (i, m) in meta.iter_mut().enumerate() {
+            m.rng = Pcg64Mcg::seed_from_u64(i as u64);
+        }
+        Ok(Batch {
+            workers: (0..threads)
+                .map(|_| Mutex::new(Worker::new(&model)))
+                .collect(),
+            arrays: Arrays {
+                models: vec![model.clone(); num_envs],
+                pos: vec![0.0; 3 * num_envs],
+                att: [1.0, 0.0, 0.0, 0.0].repeat(num_envs),
+                q: vec![0.0; n * num_envs],
+                zeta: vec![0.0; nd * num_envs],
+                prev_action: vec![0.0; action_dim * num_envs],
+                thrust: vec![0.0; model.thrusters.len() * num_envs],
+                meta,
+            },
+            base: model,
+            cfg,
+            autoreset,
+            pool,
+            obs_dim,
+            action_dim,
+        })
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.arrays.meta.len()
+    }
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+    pub fn num_threads(&self) -> usize {
+        self.workers.len()
+    }
+    pub fn config(&self) -> &TaskConfig {
+        &self.cfg
+    }
+    pub fn model(&self) -> &Model {
+        &self.base
+    }
+    pub fn autoreset(&self) -> Autoreset {
+        self.autoreset
+    }
+
+    /// The state of environment `i`: (η (6), q (n), ζ (ndof), time s, tip line).
+    pub fn env_state(&self, i: usize) -> (State, f64, TipLine) {
+        let (n, nd) = (self.base.njoints(), self.base.ndof());
+        let ar = &self.arrays;
+        let a = &ar.att[4 * i..4 * i + 4];
+        let s = State {
+            position: Vector3::from_column_slice(&ar.pos[3 * i..3 * i + 3]),
+            attitude: UnitQuaternion::new_unchecked(Quaternion::new(a[0], a[1], a[2], a[3])),
+            q: nalgebra::DVector::from_column_slice(&ar.q[n * i..n * (i + 1)]),
+            zeta: nalgebra::DVector::from_column_slice(&ar.zeta[nd * i..nd * (i + 1)]),
+        };
+        (s, ar.meta[i].time, ar.meta[i].line)
+    }
+
+    /// Thrusts (N) applied to environment `i` in its last step.
+    pub fn env_thrust(&self, i: usize) -> &[f64] {
+        let k = self.base.thrusters.len();
+        &self.arrays.thrust[k * i..k * (i + 1)]
+    }
+
+    /// The per-environment model of `i` (with its payload and variation).
+    pub fn env_model(&self, i: usize) -> &Model {
+        &self.arrays.models[i]
+    }
+
+    /// Reset the environments selected by `mask` (all when `None`), first reseeding those
+    /// with `Some` seed. Writes their observation and info rows; other rows are untouched.
+    pub fn reset(
+        &mut self,
+        seeds: &[Option<u64>],
+        mask: Option<&[bool]>,
+        obs: &mut [f32],
+        info: &mut [f64],
+    ) -> Result<(), String> {
+        let n = self.num_envs();
+        if !seeds.is_empty() && seeds.len() != n {
+            return Err(format!("seed: expected {n} seeds, got {}", seeds.len()));
+        }
+        if mask.is_some_and(|m| m.len() != n) {
+            return Err(format!("reset_mask: expected shape ({n},)"));
+        }
+        if obs.len() != n * self.obs_dim || info.len() != n * NINFO {
+            return Err("reset buffers have the wrong size".into());
+        }
+        let (cfg, base) = (&self.cfg, &self.base);
+        let workers = &self.workers;
+        let od = self.obs_dim;
+        let (n, nd, na) = (self.base.njoints(), self.base.ndof(), self.action_dim);
+        let envs = self.arrays.views(n, nd, na, self.base.thrusters.len());
+        self.pool.install(|| {
+            envs.into_par_iter()
+                .zip(obs.par_chunks_mut(od))
+                .zip(info.par_chunks_mut(NINFO))
+                .enumerate()
+                .for_each(|(i, ((mut env, obs), info))| {
+                    if mask.is_some_and(|m| !m[i]) {
+                        return;
+                    }
+                    if let Some(Some(s)) = seeds.get(i) {
+                        env.slots.meta.rng = Pcg64Mcg::seed_from_u64(*s);
+                    }
+                    let mut w = lock(workers);
+                    reset_env(cfg, base, &mut w, &mut env);
+                    observe(cfg, &mut w, &mut env, obs, info, 0.0, false);
+                });
+        });
+        Ok(())
+    }
+
+    /// Step every environment with `actions` ((N, action_dim), row-major, in [−1, 1];
+    /// values outside are clipped). Fails, changing nothing, on a wrong size or a
+    /// non-finite action.
+    pub fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), String> {
+        let (n, na, od) = (self.num_envs(), self.action_dim, self.obs_dim);
+        if actions.len() != n * na {
+            return Err(format!(
+                "actions: expected {} values ({n} x {na}), got {}",
+                n * na,
+                actions.len()
+            ));
+        }
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(format!(
+                "actions: element [{}, {}] is {} (actions must be finite)",
+                k / na,
+                k % na,
+                actions[k]
+            ));
+        }
+        if out.obs.len() != n * od
+            || out.reward.len() != n
+            || out.terminated.len() != n
+            || out.truncated.len() != n
+            || out.info.len() != n * NINFO
+            || out.final_obs.len() != n * od
+            || out.final_info.len() != n * NINFO
+            || out.ended.len() != n
+        {
+            return Err("step buffers have the wrong size".into());
+        }
+        let (cfg, base, autoreset) = (&self.cfg, &self.base, self.autoreset);
+        let workers = &self.workers;
+        let (nj, nd) = (self.base.njoints(), self.base.ndof());
+        let envs = self.arrays.views(nj, nd, na, self.base.thrusters.len());
+        let rows = (
+            out.obs.par_chunks_mut(od),
+            out.reward.par_iter_mut(),
+            out.terminated.par_iter_mut(),
+            out.truncated.par_iter_mut(),
+            out.info.par_chunks_mut(NINFO),
+            out.final_obs.par_chunks_mut(od),
+            out.final_info.par_chunks_mut(NINFO),
+            out.ended.par_iter_mut(),
+        )
+            .into_par_iter()
+            .map(
+                |(obs, reward, terminated, truncated, info, final_obs, final_info, ended)| RowOut {
+                    obs,
+                    reward,
+                    terminated,
+                    truncated,
+                    info,
+                    final_obs,
+                    final_info,
+                    ended,
+                },
+            );
+        self.pool.install(|| {
+            envs.into_par_iter()
+                .zip(actions.par_chunks(na))
+                .zip(rows)
+                .with_min_len(4)
+                .for_each(|((mut env, act), mut row)| {
+                    let mut w = lock(workers);
+                    step_env(cfg, base, autoreset, &mut w, &mut env, act, &mut row);
+                });
+        });
+        Ok(())
+    }
+}
+
+/// This thread's scratch (each rayon worker has its own; uncontended).
+fn lock(workers: &[Mutex<Worker>]) -> std::sync::MutexGuard<'_, Worker> {
+    let i = rayon::current_thread_index().unwrap_or(0) % workers.len();
+    workers[i].lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn load(w: &mut Worker, env: &Slots<'_>) {
+    w.state.position = Vector3::from_column_slice(env.pos);
+    let a = &env.att;
+    w.state.attitude = UnitQuaternion::new_unchecked(Quaternion::new(a[0], a[1], a[2], a[3]));
+    w.state.q.copy_from_slice(env.q);
+    w.state.zeta.copy_from_slice(env.zeta);
+}
+
+fn store(w: &Worker, env: &mut Slots<'_>) {
+    env.pos.copy_from_slice(w.state.position.as_slice());
+    let c = w.state.attitude.quaternion();
+    env.att.copy_from_slice(&[c.w, c.i, c.j, c.k]);
+    env.q.copy_from_slice(w.state.q.as_slice());
+    env.zeta.copy_from_slice(w.state.zeta.as_slice());
+}
+
+/// New episode: draw, vary the model, start level at rest at the origin, build the line.
+fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_>) {
+    let draw = task::draw_episode(cfg, base, &mut env.slots.meta.rng, env.slots.q);
+    env.model.apply_variation(base, &draw.variation);
+    env.slots.pos.fill(0.0);
+    env.slots.att.copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+    env.slots.zeta.fill(0.0);
+    env.slots.prev_action.fill(0.0);
+    env.slots.thrust.fill(0.0);
+    load(w, &env.slots);
+    let rot = w.state.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(
+        env.model,
+        &mut w.stepper.data,
+        &w.state.position,
+        &rot,
+        env.slots.q,
+    );
+    let start = kinematics::end_effector(env.model, &w.stepper.data);
+    env.slots.meta.line = TipLine {
+        start,
+        dp: draw.dp,
+        dr: Vector3::new(0.0, draw.dpitch, 0.0),
+        duration: draw.duration,
+    };
+    env.slots.meta.time = 0.0;
+    env.slots.meta.steps = 0;
+    env.slots.meta.payload = draw.variation.payload_mass;
+    env.slots.meta.needs_reset = false;
+}
+
+/// Scale a clipped action in [−1, 1] to thrusts (N) and joint torques (N·m).
+fn scale_action(model: &Model, act: &[f32], thrust: &mut [f64], tau_m: &mut [f64]) {
+    let k = thrust.len();
+    for (j, (f, t)) in thrust
+        .iter_mut()
+        .zip(model.thrusters.list.iter())
+        .enumerate()
+    {
+        let a = (act[j] as f64).clamp(-1.0, 1.0);
+        *f = if a >= 0.0 {
+            a * t.max_thrust
+        } else {
+            -a * t.min_thrust
+        };
+    }
+    for (i, (tm, j)) in tau_m.iter_mut().zip(model.joints.iter()).enumerate() {
+        *tm = (act[k + i] as f64).clamp(-1.0, 1.0) * j.max_torque;
+    }
+}
+
+fn step_env(
+    cfg: &TaskConfig,
+    base: &Model,
+    autoreset: Autoreset,
+    w: &mut Worker,
+    env: &mut EnvMut<'_>,
+    act: &[f32],
+    row: &mut RowOut<'_>,
+) {
+    *row.ended = false;
+    if env.slots.meta.needs_reset {
+        reset_env(cfg, base, w, env);
+        observe(cfg, w, env, row.obs, row.info, 0.0, false);
+        *row.reward = 0.0;
+        *row.terminated = false;
+        *row.truncated = false;
+        return;
+    }
+    load(w, &env.slots);
+    let model: &Model = &*env.model;
+    let nf = model.nfree_vehicle();
+    let Worker {
+        thrust, tau, tau_v, ..
+    } = w;
+    scale_action(model, act, thrust, &mut tau[nf..]);
+    model.thrusters.wrench(thrust, tau_v);
+    tau[..nf].copy_from_slice(tau_v);
+    env.slots.thrust.copy_from_slice(thrust);
+    for (p, a) in env.slots.prev_action.iter_mut().zip(act) {
+        *p = (*a as f64).clamp(-1.0, 1.0);
+    }
+    w.backup.clone_from(&w.state);
+    let ok = w
+        .stepper
+        .advance(
+            model,
+            &mut w.state,
+            &w.tau,
+            cfg.control_dt,
+            cfg.substeps,
+            Integrator::Rk4,
+        )
+        .is_ok()
+        && w.state.zeta.iter().all(|z| z.abs() <= cfg.max_speed);
+    if !ok {
+        w.state.clone_from(&w.backup);
+    }
+    store(w, &mut env.slots);
+    env.slots.meta.time += cfg.control_dt;
+    env.slots.meta.steps += 1;
+    // Energy of this step: the one actuator energy model (thrusters: actuator disk; joints:
+    // |τ q̇|), times the control period.
+    let qd = &w.state.zeta.as_slice()[nf..];
+    let joint_power: f64 = w.tau[nf..].iter().zip(qd).map(|(t, v)| (t * v).abs()).sum();
+    let energy =
+        cfg.control_dt * (model.thrusters.ideal_power(&w.thrust, model.env.rho) + joint_power);
+    let reward = observe(cfg, w, env, row.obs, row.info, energy, !ok);
+    *row.reward = reward;
+    let tip_error = row.info[0];
+    let joints_out = env
+        .slots
+        .q
+        .iter()
+        .zip(base.joints.iter())
+        .any(|(q, j)| *q < j.lower || *q > j.upper);
+    *row.terminated = !ok || tip_error > cfg.max_tip_error || joints_out;
+    *row.truncated = !*row.terminated && env.slots.meta.steps >= cfg.max_steps();
+    if *row.terminated || *row.truncated {
+        match autoreset {
+            Autoreset::NextStep => env.slots.meta.needs_reset = true,
+            Autoreset::SameStep => {
+                row.final_obs.copy_from_slice(row.obs);
+                row.final_info.copy_from_slice(row.info);
+                *row.ended = true;
+                reset_env(cfg, base, w, env);
+                observe(cfg, w, env, row.obs, row.info, 0.0, false);
+            }
+        }
+    }
+}
+
+/// Write the observation and info row of the environment's current state; return the
+/// reward (with this step's actuator `energy`, J).
+fn observe(
+    cfg: &TaskConfig,
+    w: &mut Worker,
+    env: &mut EnvMut<'_>,
+    obs: &mut [f32],
+    info: &mut [f64],
+    energy: f64,
+    diverged: bool,
+) -> f64 {
+    load(w, &env.slots);
+    let model: &Model = &*env.model;
+    let data = &mut w.stepper.data;
+    let s = &w.state;
+    let rot = s.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(model, data, &s.position, &rot, s.q.as_slice());
+    let tip = kinematics::end_effector(model, data);
+    let target = env.slots.meta.line.at(env.slots.meta.time);
+    let ep = target.pose.pos - tip.pos;
+    let er = task::rotation_error(&target.pose.rot, &tip.rot);
+    let (cg, cb) = kinematics::centers(model, data);
+    let d = cg - cb;
+    let eta = s.eta();
+    let (jp1, jp2, jp3) = task::index_terms(model, &d, s.q.as_slice(), eta[3], eta[4]);
+    let track = ep.norm_squared() + (cfg.orientation_scale * er.norm()).powi(2);
+    let terms = [
+        -cfg.w_track * track,
+        -cfg.w_rm * jp1,
+        -cfg.w_att * jp3,
+        -cfg.w_jl * jp2,
+        -cfg.w_energy * energy,
+    ];
+    let e6 = [ep.x, ep.y, ep.z, er.x, er.y, er.z];
+    let nf = model.nfree_vehicle();
+    let n = model.njoints();
+    let mut at = 0;
+    let mut put = |x: f64, noisy: bool, rng: &mut Pcg64Mcg| {
+        let noise = if noisy && cfg.obs_noise > 0.0 {
+            cfg.obs_noise * task::normal(rng)
+        } else {
+            0.0
+        };
+        obs[at] = (x + noise) as f32;
+        at += 1;
+    };
+    let rng = &mut env.slots.meta.rng;
+    for &i in &model.free_vehicle {
+        put(eta[i], true, rng);
+    }
+    for k in 0..nf {
+        put(s.zeta[k], true, rng);
+    }
+    for k in 0..n {
+        put(s.q[k], true, rng);
+    }
+    for k in 0..n {
+        put(s.zeta[nf + k], true, rng);
+    }
+    for &i in &model.free_vehicle {
+        put(e6[i], false, rng);
+    }
+    for &i in &model.free_vehicle {
+        put(target.velocity[i], false, rng);
+    }
+    let phase = (env.slots.meta.time / env.slots.meta.line.duration).clamp(0.0, 1.0);
+    put(phase, false, rng);
+    for k in 0..3 {
+        put(d[k], false, rng);
+    }
+    for a in env.slots.prev_action.iter() {
+        put(*a, false, rng);
+    }
+    debug_assert_eq!(at, obs.len());
+    let values = [
+        ep.norm(),
+        er.norm(),
+        terms[0],
+        terms[1],
+        terms[2],
+        terms[3],
+        terms[4],
+        energy,
+        jp1,
+        jp2,
+        jp3,
+        env.slots.meta.payload,
+        env.slots.meta.time,
+        if diverged { 1.0 } else { 0.0 },
+    ];
+    info.copy_from_slice(&values);
+    terms.iter().sum()
+}

@@ -1,0 +1,376 @@
+//! The reinforcement-learning task of `UVMS-v0` (the paper's task, randomised): from a
+//! random feasible start (vehicle level at rest at the origin, joints inside their limits)
+//! the tool tip follows a straight line with a cubic time profile to a random goal, then
+//! holds it, carrying a payload of random mass that is not observed.
+//!
+//! Everything here is per environment and allocation-free; [`crate::batch`] runs it for N
+//! environments in parallel.
+
+use crate::model::{Model, Variation};
+use crate::spatial::Pose;
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use rand::RngExt;
+use rand_pcg::Pcg64Mcg;
+
+/// How actions in [−1, 1] become generalised forces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionMode {
+    /// Thruster commands then joint torques, each scaled to its limit.
+    Torque,
+    /// Added (same scaling times `residual_scale`) to the paper's SMC + redundancy output.
+    Residual,
+    /// The null-space velocity γ of the redundancy resolution (ndof, scaled by
+    /// `nullspace_scale`), tracked by the SMC.
+    Nullspace,
+}
+
+impl std::str::FromStr for ActionMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "torque" => Ok(Self::Torque),
+            "residual" => Ok(Self::Residual),
+            "nullspace" => Ok(Self::Nullspace),
+            _ => Err(format!(
+                "unknown action_mode `{s}`; expected \"torque\", \"residual\" or \"nullspace\""
+            )),
+        }
+    }
+}
+
+/// Every setting of the task, with the defaults of `UVMS-v0` (each a make-kwarg).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaskConfig {
+    /// Control period, s (20 ms, as Reacher-v5).
+    pub control_dt: f64,
+    /// RK4 physics steps per control step.
+    pub substeps: usize,
+    /// Episode length, s (truncation).
+    pub episode_seconds: f64,
+    /// Tip-goal offsets from the start tip pose, earth frame: x, y (6-DOF only), z (m) and
+    /// the tip pitch change (rad). The paper's task is Δx = 3, Δz = 2, +20°.
+    pub dx_range: [f64; 2],
+    pub dy_range: [f64; 2],
+    pub dz_range: [f64; 2],
+    pub dpitch_range: [f64; 2],
+    /// Duration of the straight-line motion, s (the paper: 6 s); then the goal is held.
+    pub duration_range: [f64; 2],
+    /// Start joint angles drawn uniformly from the middle `start_joint_fraction` of each
+    /// joint's range.
+    pub start_joint_fraction: f64,
+    /// Payload mass range, kg (the paper's unknown object: 10 kg), and its density, kg/m³.
+    pub payload_range: [f64; 2],
+    pub payload_density: f64,
+    /// Domain randomisation of hydrodynamics: vehicle damping ×, log-uniform in
+    /// [1/√8, √8] (published sets for one vehicle differ by up to 8x); added mass ×
+    /// U[0.8, 1.2]; link C_d × U[0.7, 1.4].
+    pub randomize_hydrodynamics: bool,
+    /// Largest current speed, m/s: uniform direction in the plane of the free translations
+    /// (earth x-z for the planar model, x-y for 6-DOF), uniform magnitude.
+    pub max_current: f64,
+    /// Standard deviation of Gaussian noise on the measured part of the observation
+    /// (pose, velocities, joints), SI units.
+    pub obs_noise: f64,
+    pub action_mode: ActionMode,
+    /// Residual actions are scaled by this fraction of the actuator limits.
+    pub residual_scale: f64,
+    /// Null-space actions are scaled to this γ magnitude (per component, SI).
+    pub nullspace_scale: f64,
+    /// Reward weights: tracking (tip error²), restoring moment (J_p1), attitude (J_p3),
+    /// joint limits (J_p2), energy (J per step).
+    pub w_track: f64,
+    pub w_rm: f64,
+    pub w_att: f64,
+    pub w_jl: f64,
+    pub w_energy: f64,
+    /// Length that turns orientation error (rad) into tracking error (m).
+    pub orientation_scale: f64,
+    /// Termination: tip position error beyond this, m.
+    pub max_tip_error: f64,
+    /// Termination (divergence): any |ζ| component beyond this, SI.
+    pub max_speed: f64,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        let deg = std::f64::consts::PI / 180.0;
+        Self {
+            control_dt: 0.02,
+            substeps: 2,
+            episode_seconds: 10.0,
+            dx_range: [-3.0, 3.0],
+            dy_range: [-1.0, 1.0],
+            dz_range: [-2.0, 2.0],
+            dpitch_range: [-20.0 * deg, 20.0 * deg],
+            duration_range: [4.0, 8.0],
+            start_joint_fraction: 0.8,
+            payload_range: [0.0, 10.0],
+            payload_density: 5000.0,
+            randomize_hydrodynamics: false,
+            max_current: 0.0,
+            obs_noise: 0.0,
+            action_mode: ActionMode::Torque,
+            residual_scale: 0.2,
+            nullspace_scale: 0.5,
+            w_track: 10.0,
+            w_rm: 10.0,
+            w_att: 10.0,
+            w_jl: 0.1,
+            w_energy: 1e-3,
+            orientation_scale: 0.3,
+            max_tip_error: 2.0,
+            max_speed: 20.0,
+        }
+    }
+}
+
+impl TaskConfig {
+    /// Check every setting; the message names the field and the expected form.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |name: &str, x: f64| {
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name}: expected a finite number > 0, got {x}"))
+            }
+        };
+        let nonneg = |name: &str, x: f64| {
+            if x.is_finite() && x >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name}: expected a finite number >= 0, got {x}"))
+            }
+        };
+        let range = |name: &str, r: [f64; 2]| {
+            if r[0].is_finite() && r[1].is_finite() && r[0] <= r[1] {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{name}: expected [low, high] with low <= high, got {r:?}"
+                ))
+            }
+        };
+        pos("control_dt", self.control_dt)?;
+        if self.substeps == 0 {
+            return Err("substeps: expected an integer >= 1".into());
+        }
+        pos("episode_seconds", self.episode_seconds)?;
+        range("dx_range", self.dx_range)?;
+        range("dy_range", self.dy_range)?;
+        range("dz_range", self.dz_range)?;
+        range("dpitch_range", self.dpitch_range)?;
+        range("duration_range", self.duration_range)?;
+        pos("duration_range[0]", self.duration_range[0])?;
+        if !(self.start_joint_fraction >= 0.0 && self.start_joint_fraction < 1.0) {
+            return Err(format!(
+                "start_joint_fraction: expected a number in [0, 1), got {}",
+                self.start_joint_fraction
+            ));
+        }
+        range("payload_range", self.payload_range)?;
+        nonneg("payload_range[0]", self.payload_range[0])?;
+        pos("payload_density", self.payload_density)?;
+        nonneg("max_current", self.max_current)?;
+        nonneg("obs_noise", self.obs_noise)?;
+        nonneg("residual_scale", self.residual_scale)?;
+        nonneg("nullspace_scale", self.nullspace_scale)?;
+        for (n, w) in [
+            ("w_track", self.w_track),
+            ("w_rm", self.w_rm),
+            ("w_att", self.w_att),
+            ("w_jl", self.w_jl),
+            ("w_energy", self.w_energy),
+            ("orientation_scale", self.orientation_scale),
+        ] {
+            nonneg(n, w)?;
+        }
+        pos("max_tip_error", self.max_tip_error)?;
+        pos("max_speed", self.max_speed)?;
+        Ok(())
+    }
+
+    /// Control steps per episode.
+    pub fn max_steps(&self) -> u64 {
+        (self.episode_seconds / self.control_dt).round().max(1.0) as u64
+    }
+}
+
+/// A straight tool-tip line with cubic time scaling s(τ) = 3τ² − 2τ³ (zero velocity at both
+/// ends), position and orientation together, then a hold. Earth frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TipLine {
+    pub start: Pose,
+    /// Position offset, m.
+    pub dp: Vector3<f64>,
+    /// Orientation change as a rotation vector (earth frame), rad: R_goal = exp(dr) R_start.
+    pub dr: Vector3<f64>,
+    /// Duration, s.
+    pub duration: f64,
+}
+
+/// Desired tip pose and velocity at one instant (earth frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TipTarget {
+    pub pose: Pose,
+    /// [ṗ; ω], m/s and rad/s.
+    pub velocity: [f64; 6],
+}
+
+impl TipLine {
+    pub fn at(&self, t: f64) -> TipTarget {
+        let tau = (t / self.duration).clamp(0.0, 1.0);
+        let s = tau * tau * (3.0 - 2.0 * tau);
+        let sd = if t < self.duration {
+            6.0 * tau * (1.0 - tau) / self.duration
+        } else {
+            0.0
+        };
+        let rot = Rotation3::from_scaled_axis(self.dr * s).matrix() * self.start.rot;
+        let v = self.dp * sd;
+        let w = self.dr * sd;
+        TipTarget {
+            pose: Pose::new(rot, self.start.pos + self.dp * s),
+            velocity: [v.x, v.y, v.z, w.x, w.y, w.z],
+        }
+    }
+}
+
+/// Orientation error as a rotation vector (earth frame): R_d = exp(e) R.
+pub fn rotation_error(desired: &Matrix3<f64>, actual: &Matrix3<f64>) -> Vector3<f64> {
+    Rotation3::from_matrix_unchecked(desired * actual.transpose()).scaled_axis()
+}
+
+/// Uniform draw in [r0, r1] (exactly r0 when the range is a point).
+pub fn uniform(rng: &mut Pcg64Mcg, r: [f64; 2]) -> f64 {
+    r[0] + (r[1] - r[0]) * rng.random::<f64>()
+}
+
+/// Standard normal draw (Box–Muller on two uniforms; deterministic per stream).
+pub fn normal(rng: &mut Pcg64Mcg) -> f64 {
+    let u1 = 1.0 - rng.random::<f64>();
+    let u2 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// One episode's random draws: start joints, goal line offsets, the model variation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeDraw {
+    pub variation: Variation,
+    pub dp: Vector3<f64>,
+    pub dpitch: f64,
+    pub duration: f64,
+}
+
+/// Draw an episode for `model` into `q0` (joint angles) and the returned draw, in a fixed
+/// order so that an environment's episodes depend only on its own stream.
+pub fn draw_episode(
+    cfg: &TaskConfig,
+    model: &Model,
+    rng: &mut Pcg64Mcg,
+    q0: &mut [f64],
+) -> EpisodeDraw {
+    for (q, j) in q0.iter_mut().zip(model.joints.iter()) {
+        let mid = 0.5 * (j.lower + j.upper);
+        let half = 0.5 * (j.upper - j.lower) * cfg.start_joint_fraction;
+        *q = uniform(rng, [mid - half, mid + half]);
+    }
+    let six = model.free_vehicle.contains(&1);
+    let dx = uniform(rng, cfg.dx_range);
+    let dy = if six { uniform(rng, cfg.dy_range) } else { 0.0 };
+    let dz = uniform(rng, cfg.dz_range);
+    let dpitch = uniform(rng, cfg.dpitch_range);
+    let duration = uniform(rng, cfg.duration_range);
+    let payload_mass = uniform(rng, cfg.payload_range);
+    let mut variation = Variation {
+        payload_mass,
+        payload_volume: payload_mass / cfg.payload_density,
+        ..Variation::default()
+    };
+    if cfg.randomize_hydrodynamics {
+        let l8 = 8f64.ln();
+        variation.damping_scale = (uniform(rng, [-0.5 * l8, 0.5 * l8])).exp();
+        variation.added_mass_scale = uniform(rng, [0.8, 1.2]);
+        variation.link_drag_scale = uniform(rng, [0.7, 1.4]);
+    }
+    if cfg.max_current > 0.0 {
+        let ang = uniform(rng, [0.0, 2.0 * std::f64::consts::PI]);
+        let mag = uniform(rng, [0.0, cfg.max_current]);
+        let (c, s) = (ang.cos() * mag, ang.sin() * mag);
+        variation.current = if six {
+            Vector3::new(c, s, 0.0)
+        } else {
+            Vector3::new(c, 0.0, s)
+        };
+    }
+    EpisodeDraw {
+        variation,
+        dp: Vector3::new(dx, dy, dz),
+        dpitch,
+        duration,
+    }
+}
+
+/// The paper's performance-index terms (Eqs. 20–22) with unit weights:
+/// (J_p1 = ½‖r_CG − r_CB‖², J_p2 = ½ Σ ((2q − (q_max + q_min)) / (q_max − q_min))²,
+///  J_p3 = ½ (φ² + θ²)).
+pub fn index_terms(
+    model: &Model,
+    rcg_minus_rcb: &Vector3<f64>,
+    q: &[f64],
+    roll: f64,
+    pitch: f64,
+) -> (f64, f64, f64) {
+    let jp1 = 0.5 * rcg_minus_rcb.norm_squared();
+    let jp2 = 0.5
+        * model
+            .joints
+            .iter()
+            .zip(q)
+            .map(|(j, qi)| ((2.0 * qi - (j.upper + j.lower)) / (j.upper - j.lower)).powi(2))
+            .sum::<f64>();
+    let jp3 = 0.5 * (roll * roll + pitch * pitch);
+    (jp1, jp2, jp3)
+}
+
+/// Named columns of the per-step info matrix (one row per environment).
+pub const INFO_FIELDS: [&str; 14] = [
+    "tip_error",
+    "orientation_error",
+    "reward_track",
+    "reward_rm",
+    "reward_att",
+    "reward_jl",
+    "reward_energy",
+    "energy",
+    "j_p1",
+    "j_p2",
+    "j_p3",
+    "payload_mass",
+    "time",
+    "diverged",
+];
+
+/// Observation layout for a model: (name, start, length) of each block, documented in
+/// `docs/env.md`.
+pub fn obs_layout(model: &Model, action_dim: usize) -> Vec<(&'static str, usize, usize)> {
+    let nf = model.nfree_vehicle();
+    let n = model.njoints();
+    let blocks = [
+        ("eta", nf),
+        ("nu", nf),
+        ("q", n),
+        ("qdot", n),
+        ("tip_error", nf),
+        ("tip_velocity_desired", nf),
+        ("phase", 1),
+        ("rcg_minus_rcb", 3),
+        ("previous_action", action_dim),
+    ];
+    let mut out = Vec::new();
+    let mut at = 0;
+    for (name, len) in blocks {
+        out.push((name, at, len));
+        at += len;
+    }
+    out
+}

@@ -1,0 +1,416 @@
+//! Binding of `uvms_core::batch::Batch` (`uvms_gym._core.Batch`): task settings from a
+//! dict, and a step that writes into caller-preallocated numpy buffers with the GIL
+//! released.
+
+use crate::PyModel;
+use numpy::ndarray::Array3;
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyDictMethods};
+use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
+use uvms_core::kinematics;
+use uvms_core::task::{ActionMode, TaskConfig, INFO_FIELDS};
+
+fn err(e: String) -> PyErr {
+    PyValueError::new_err(e)
+}
+
+fn float(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(PyTypeError::new_err(format!(
+            "{key}: expected a number, got a bool"
+        )));
+    }
+    v.extract::<f64>().map_err(|_| {
+        PyTypeError::new_err(format!("{key}: expected a number, got {}", type_name(v)))
+    })
+}
+
+fn range(key: &str, v: &Bound<'_, PyAny>) -> PyResult<[f64; 2]> {
+    let r: Vec<f64> = v.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{key}: expected a pair [low, high] of numbers, got {}",
+            type_name(v)
+        ))
+    })?;
+    if r.len() != 2 {
+        return Err(PyValueError::new_err(format!(
+            "{key}: expected a pair [low, high], got {} values",
+            r.len()
+        )));
+    }
+    Ok([r[0], r[1]])
+}
+
+fn type_name(v: &Bound<'_, PyAny>) -> String {
+    v.get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "?".into())
+}
+
+/// Names of every task setting accepted as a keyword.
+pub const TASK_KEYS: [&str; 25] = [
+    "control_dt",
+    "substeps",
+    "episode_seconds",
+    "dx_range",
+    "dy_range",
+    "dz_range",
+    "dpitch_range",
+    "duration_range",
+    "start_joint_fraction",
+    "payload_range",
+    "payload_density",
+    "randomize_hydrodynamics",
+    "max_current",
+    "obs_noise",
+    "action_mode",
+    "residual_scale",
+    "nullspace_scale",
+    "w_track",
+    "w_rm",
+    "w_att",
+    "w_jl",
+    "w_energy",
+    "orientation_scale",
+    "max_tip_error",
+    "max_speed",
+];
+
+/// TaskConfig from keyword settings; unknown keys and wrong types are errors that name
+/// the key.
+fn task_config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<TaskConfig> {
+    let mut c = TaskConfig::default();
+    let Some(kw) = kwargs else { return Ok(c) };
+    for (k, v) in kw.iter() {
+        let key: String = k.extract()?;
+        match key.as_str() {
+            "control_dt" => c.control_dt = float(&key, &v)?,
+            "substeps" => {
+                c.substeps = v.extract().map_err(|_| {
+                    PyTypeError::new_err(format!(
+                        "substeps: expected an integer >= 1, got {}",
+                        type_name(&v)
+                    ))
+                })?
+            }
+            "episode_seconds" => c.episode_seconds = float(&key, &v)?,
+            "dx_range" => c.dx_range = range(&key, &v)?,
+            "dy_range" => c.dy_range = range(&key, &v)?,
+            "dz_range" => c.dz_range = range(&key, &v)?,
+            "dpitch_range" => c.dpitch_range = range(&key, &v)?,
+            "duration_range" => c.duration_range = range(&key, &v)?,
+            "start_joint_fraction" => c.start_joint_fraction = float(&key, &v)?,
+            "payload_range" => c.payload_range = range(&key, &v)?,
+            "payload_density" => c.payload_density = float(&key, &v)?,
+            "randomize_hydrodynamics" => {
+                c.randomize_hydrodynamics = v.extract().map_err(|_| {
+                    PyTypeError::new_err(format!(
+                        "randomize_hydrodynamics: expected a bool, got {}",
+                        type_name(&v)
+                    ))
+                })?
+            }
+            "max_current" => c.max_current = float(&key, &v)?,
+            "obs_noise" => c.obs_noise = float(&key, &v)?,
+            "action_mode" => {
+                let s: String = v.extract().map_err(|_| {
+                    PyTypeError::new_err(format!(
+                        "action_mode: expected a string, got {}",
+                        type_name(&v)
+                    ))
+                })?;
+                c.action_mode = s.parse::<ActionMode>().map_err(err)?;
+            }
+            "residual_scale" => c.residual_scale = float(&key, &v)?,
+            "nullspace_scale" => c.nullspace_scale = float(&key, &v)?,
+            "w_track" => c.w_track = float(&key, &v)?,
+            "w_rm" => c.w_rm = float(&key, &v)?,
+            "w_att" => c.w_att = float(&key, &v)?,
+            "w_jl" => c.w_jl = float(&key, &v)?,
+            "w_energy" => c.w_energy = float(&key, &v)?,
+            "orientation_scale" => c.orientation_scale = float(&key, &v)?,
+            "max_tip_error" => c.max_tip_error = float(&key, &v)?,
+            "max_speed" => c.max_speed = float(&key, &v)?,
+            _ => {
+                return Err(PyTypeError::new_err(format!(
+                    "unknown keyword argument `{key}`; expected one of: {}",
+                    TASK_KEYS.join(", ")
+                )))
+            }
+        }
+    }
+    c.validate().map_err(err)?;
+    Ok(c)
+}
+
+/// (eta, q, zeta, time) of one environment.
+type EnvState<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    f64,
+);
+
+/// N environments stepped natively. See `uvms_gym/_core.pyi`.
+#[pyclass(name = "Batch", module = "uvms_gym._core")]
+pub struct PyBatch {
+    batch: Batch,
+}
+
+fn check_buffer<T: numpy::Element>(
+    name: &str,
+    a: &Bound<'_, numpy::PyArrayDyn<T>>,
+    shape: &[usize],
+) -> PyResult<()> {
+    if a.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected a buffer of shape {shape:?}, got {:?}",
+            a.shape()
+        )));
+    }
+    if !a.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected a C-contiguous buffer"
+        )));
+    }
+    Ok(())
+}
+
+#[pymethods]
+impl PyBatch {
+    #[new]
+    #[pyo3(signature = (model, num_envs, num_threads = 0, autoreset = "next_step", **kwargs))]
+    fn new(
+        model: &PyModel,
+        num_envs: usize,
+        num_threads: usize,
+        autoreset: &str,
+        kwargs: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let cfg = task_config(kwargs)?;
+        let autoreset = match autoreset {
+            "next_step" => Autoreset::NextStep,
+            "same_step" => Autoreset::SameStep,
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "autoreset: expected \"next_step\" or \"same_step\", got \"{autoreset}\""
+                )))
+            }
+        };
+        let batch =
+            Batch::new(model.model.clone(), cfg, num_envs, num_threads, autoreset).map_err(err)?;
+        Ok(Self { batch })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.batch.num_envs()
+    }
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.batch.obs_dim()
+    }
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.batch.action_dim()
+    }
+    #[getter]
+    fn num_threads(&self) -> usize {
+        self.batch.num_threads()
+    }
+    #[getter]
+    fn control_dt(&self) -> f64 {
+        self.batch.config().control_dt
+    }
+    #[getter]
+    fn max_steps(&self) -> u64 {
+        self.batch.config().max_steps()
+    }
+    #[getter]
+    fn action_mode(&self) -> String {
+        format!("{:?}", self.batch.config().action_mode).to_lowercase()
+    }
+    /// [(name, start, length)] of the observation blocks.
+    #[getter]
+    fn obs_layout(&self) -> Vec<(String, usize, usize)> {
+        uvms_core::task::obs_layout(self.batch.model(), self.batch.action_dim())
+            .into_iter()
+            .map(|(n, a, l)| (n.to_string(), a, l))
+            .collect()
+    }
+    #[getter]
+    fn info_fields(&self) -> Vec<&'static str> {
+        INFO_FIELDS.to_vec()
+    }
+    #[getter]
+    fn model(&self) -> PyModel {
+        PyModel::wrap(self.batch.model().clone())
+    }
+
+    /// Reset (all, or where `mask` is True), reseeding from `seeds` (list of int or None,
+    /// one per environment; or None). Writes obs (N, obs_dim) float32 and info
+    /// (N, NINFO) float64 rows of the reset environments.
+    #[pyo3(signature = (obs, info, seeds = None, mask = None))]
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        obs: &Bound<'_, numpy::PyArrayDyn<f32>>,
+        info: &Bound<'_, numpy::PyArrayDyn<f64>>,
+        seeds: Option<Vec<Option<u64>>>,
+        mask: Option<&Bound<'_, numpy::PyArrayDyn<bool>>>,
+    ) -> PyResult<()> {
+        let n = self.batch.num_envs();
+        check_buffer("obs", obs, &[n, self.batch.obs_dim()])?;
+        check_buffer("info", info, &[n, NINFO])?;
+        let mask: Option<Vec<bool>> = match mask {
+            Some(m) => {
+                check_buffer("reset_mask", m, &[n])?;
+                Some(m.readonly().as_slice()?.to_vec())
+            }
+            None => None,
+        };
+        let seeds = seeds.unwrap_or_default();
+        let mut obs = obs.readwrite();
+        let mut info = info.readwrite();
+        let (o, i) = (obs.as_slice_mut()?, info.as_slice_mut()?);
+        let batch = &mut self.batch;
+        py.detach(|| batch.reset(&seeds, mask.as_deref(), o, i))
+            .map_err(err)
+    }
+
+    /// One batched step: `actions` (N, action_dim) float32; results are written into the
+    /// given buffers. Raises (changing nothing) on a bad shape or non-finite action.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: PyReadonlyArray2<'_, f32>,
+        obs: &Bound<'_, numpy::PyArrayDyn<f32>>,
+        reward: &Bound<'_, numpy::PyArrayDyn<f64>>,
+        terminated: &Bound<'_, numpy::PyArrayDyn<bool>>,
+        truncated: &Bound<'_, numpy::PyArrayDyn<bool>>,
+        info: &Bound<'_, numpy::PyArrayDyn<f64>>,
+        final_obs: &Bound<'_, numpy::PyArrayDyn<f32>>,
+        final_info: &Bound<'_, numpy::PyArrayDyn<f64>>,
+        ended: &Bound<'_, numpy::PyArrayDyn<bool>>,
+    ) -> PyResult<()> {
+        let (n, od, na) = (
+            self.batch.num_envs(),
+            self.batch.obs_dim(),
+            self.batch.action_dim(),
+        );
+        if actions.shape() != [n, na] {
+            return Err(PyValueError::new_err(format!(
+                "actions: expected shape ({n}, {na}), got {:?}",
+                actions.shape()
+            )));
+        }
+        check_buffer("obs", obs, &[n, od])?;
+        check_buffer("reward", reward, &[n])?;
+        check_buffer("terminated", terminated, &[n])?;
+        check_buffer("truncated", truncated, &[n])?;
+        check_buffer("info", info, &[n, NINFO])?;
+        check_buffer("final_obs", final_obs, &[n, od])?;
+        check_buffer("final_info", final_info, &[n, NINFO])?;
+        check_buffer("ended", ended, &[n])?;
+        let acts = actions.as_slice()?;
+        let (mut o, mut r, mut te, mut tr, mut i, mut fo, mut fi, mut e) = (
+            obs.readwrite(),
+            reward.readwrite(),
+            terminated.readwrite(),
+            truncated.readwrite(),
+            info.readwrite(),
+            final_obs.readwrite(),
+            final_info.readwrite(),
+            ended.readwrite(),
+        );
+        let bufs = StepBuffers {
+            obs: o.as_slice_mut()?,
+            reward: r.as_slice_mut()?,
+            terminated: te.as_slice_mut()?,
+            truncated: tr.as_slice_mut()?,
+            info: i.as_slice_mut()?,
+            final_obs: fo.as_slice_mut()?,
+            final_info: fi.as_slice_mut()?,
+            ended: e.as_slice_mut()?,
+        };
+        let batch = &mut self.batch;
+        py.detach(|| batch.step(acts, bufs)).map_err(err)
+    }
+
+    /// State of environment `i`: (eta (6,), q (n,), zeta (ndof,), time s).
+    fn env_state<'py>(&self, py: Python<'py>, i: usize) -> PyResult<EnvState<'py>> {
+        self.check_index(i)?;
+        let (s, t, _) = self.batch.env_state(i);
+        Ok((
+            s.eta().to_vec().into_pyarray(py),
+            s.q.as_slice().to_vec().into_pyarray(py),
+            s.zeta.as_slice().to_vec().into_pyarray(py),
+            t,
+        ))
+    }
+
+    /// Thrusts (k,) applied to environment `i` in its last step, N.
+    fn thrust<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        self.check_index(i)?;
+        Ok(self.batch.env_thrust(i).to_vec().into_pyarray(py))
+    }
+
+    /// Earth-frame (nbodies + 1, 4, 4) frames of environment `i` (vehicle, links, tool).
+    fn frames<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        self.check_index(i)?;
+        let (s, _, _) = self.batch.env_state(i);
+        let model = self.batch.env_model(i);
+        let mut data = uvms_core::Data::new(model);
+        let rot = s.attitude.to_rotation_matrix().into_inner();
+        kinematics::update(model, &mut data, &s.position, &rot, s.q.as_slice());
+        let mut poses = data.world.clone();
+        poses.push(kinematics::end_effector(model, &data));
+        Ok(
+            Array3::from_shape_fn((poses.len(), 4, 4), |(b, r, c)| match (r, c) {
+                (3, 3) => 1.0,
+                (3, _) => 0.0,
+                (_, 3) => poses[b].pos[r],
+                _ => poses[b].rot[(r, c)],
+            })
+            .into_pyarray(py),
+        )
+    }
+
+    /// Desired tip path of environment `i`: (start (3,), goal (3,), desired now (3,)),
+    /// earth frame, m.
+    fn tip_path<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.check_index(i)?;
+        let (_, t, line) = self.batch.env_state(i);
+        let now = line.at(t).pose.pos;
+        let (a, b) = (line.start.pos, line.start.pos + line.dp);
+        let rows = [a, b, now];
+        Ok(numpy::ndarray::Array2::from_shape_fn((3, 3), |(r, c)| rows[r][c]).into_pyarray(py))
+    }
+}
+
+impl PyBatch {
+    fn check_index(&self, i: usize) -> PyResult<()> {
+        if i < self.batch.num_envs() {
+            Ok(())
+        } else {
+            Err(PyValueError::new_err(format!(
+                "env index: expected 0 <= i < {}, got {i}",
+                self.batch.num_envs()
+            )))
+        }
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyBatch>()?;
+    m.add("TASK_KEYS", TASK_KEYS.to_vec())?;
+    m.add("INFO_FIELDS", INFO_FIELDS.to_vec())?;
+    Ok(())
+}

@@ -1,0 +1,115 @@
+"""The single ``UVMS-v0`` environment (``gym.make("UVMS-v0")``): a native batch of one,
+so a single env and environment ``i`` of the vector env are the same simulation."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from uvms_gym import _core
+from uvms_gym._core import Model
+from uvms_gym.vector_env import DEFAULT_FPS, as_actions, resolve_model
+
+
+class UVMSEnv(gym.Env):
+    """One UVMS environment; arguments as :class:`uvms_gym.vector_env.UVMSVectorEnv`."""
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": DEFAULT_FPS}
+
+    def __init__(
+        self,
+        model: str | Model = "paper-planar",
+        render_mode: str | None = None,
+        num_threads: int = 1,
+        **task: Any,
+    ):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode: expected None, 'rgb_array' or 'human', got {render_mode!r}"
+            )
+        self.model = resolve_model(model)
+        self._batch = _core.Batch(self.model, 1, num_threads, "next_step", **task)
+        self.render_mode = render_mode
+        self.metadata = dict(self.metadata)
+        self.metadata["render_fps"] = round(1.0 / self._batch.control_dt)
+        od, na = self._batch.obs_dim, self._batch.action_dim
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (na,), np.float32)
+        self.info_fields = list(self._batch.info_fields)
+        self.obs_layout = list(self._batch.obs_layout)
+        self._obs = np.zeros((1, od), np.float32)
+        self._reward = np.zeros(1, np.float64)
+        self._terminated = np.zeros(1, np.bool_)
+        self._truncated = np.zeros(1, np.bool_)
+        self._info = np.zeros((1, len(self.info_fields)), np.float64)
+        self._final_obs = np.zeros((1, od), np.float32)
+        self._final_info = np.zeros((1, len(self.info_fields)), np.float64)
+        self._ended = np.zeros(1, np.bool_)
+        self._renderer = None
+
+    @property
+    def batch(self) -> _core.Batch:
+        return self._batch
+
+    def _info_dict(self) -> dict[str, Any]:
+        row = self._info[0]
+        return {
+            name: (bool(row[k]) if name == "diverged" else float(row[k]))
+            for k, name in enumerate(self.info_fields)
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None and (
+            not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0
+        ):
+            raise ValueError(f"seed: expected a non-negative integer or None, got {seed!r}")
+        fresh = self._np_random is None
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"options: unknown keys {sorted(options)}")
+        if seed is None and fresh:
+            seed = int(self.np_random.integers(0, 2**63 - 1))
+        self._batch.reset(self._obs, self._info, [None if seed is None else int(seed)])
+        return self._obs[0].copy(), self._info_dict()
+
+    def step(self, action: Any):
+        acts = as_actions(action, self.action_space.shape).reshape(1, -1)
+        self._batch.step(
+            acts,
+            self._obs,
+            self._reward,
+            self._terminated,
+            self._truncated,
+            self._info,
+            self._final_obs,
+            self._final_info,
+            self._ended,
+        )
+        return (
+            self._obs[0].copy(),
+            float(self._reward[0]),
+            bool(self._terminated[0]),
+            bool(self._truncated[0]),
+            self._info_dict(),
+        )
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode")
+            return None
+        from uvms_gym.render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.model)
+        frame = self._renderer.draw(self._batch, 0)
+        if self.render_mode == "human":
+            self._renderer.show(frame, self.metadata["render_fps"])
+            return None
+        return frame
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,165 @@
+"""Fast stick-diagram rendering of a UVMS (side view, earth x right, z down), drawn with
+numpy only (no matplotlib on the per-frame path), plus video writing.
+
+A frame shows the hull, the arm, the tool tip, the desired straight tip path with the
+current desired point, and one arrow per thruster (length proportional to its thrust).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numpy as np
+
+from uvms_gym._core import Model
+
+BACKGROUND = (12, 34, 64)
+HULL = (230, 200, 60)
+ARM = (235, 235, 235)
+TIP = (240, 70, 60)
+PATH = (80, 200, 120)
+THRUST = (90, 190, 255)
+
+
+class Renderer:
+    """Draws frames of environment ``i`` of a native batch.
+
+    Args:
+        model: the simulated model (hull size, thruster layout and limits).
+        size: (width, height) in pixels.
+        pixels_per_metre: scale; the view follows the vehicle and the tip path.
+    """
+
+    def __init__(self, model: Model, size: tuple[int, int] = (480, 480), pixels_per_metre=60.0):
+        self.width, self.height = size
+        self.scale = float(pixels_per_metre)
+        hull = model.hull_size or (0.8, 0.6, 0.5)
+        half_l, half_h = hull[0] / 2, hull[2] / 2
+        self.hull = np.array(
+            [[-half_l, 0, -half_h], [half_l, 0, -half_h], [half_l, 0, half_h], [-half_l, 0, half_h]]
+        )
+        self.thruster_dir = model.thruster_directions
+        self.thruster_pos = model.thruster_positions
+        self.thrust_max = np.abs(model.thrust_limits).max(axis=1)
+        yy, _ = np.mgrid[0 : self.height, 0 : self.width]
+        shade = (1.0 - 0.5 * yy / self.height)[..., None]
+        self.background = (np.array(BACKGROUND)[None, None, :] * shade).astype(np.uint8)
+        r = 2
+        oy, ox = np.mgrid[-r : r + 1, -r : r + 1]
+        self._disk = {
+            rad: np.stack([oy[oy**2 + ox**2 <= rad**2], ox[oy**2 + ox**2 <= rad**2]], 1)
+            for rad in (1, 2)
+        }
+        self._window = None
+
+    def _px(self, points: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """Earth (x, z) -> pixel (row, col)."""
+        col = (points[:, 0] - centre[0]) * self.scale + self.width / 2
+        row = (points[:, 2] - centre[2]) * self.scale + self.height / 2
+        return np.stack([row, col], 1)
+
+    def _line(self, img, a, b, colour, radius=1):
+        n = int(np.ceil(np.abs(b - a).max())) + 1
+        t = np.linspace(0.0, 1.0, max(n, 2))[:, None]
+        pts = np.rint(a + (b - a) * t).astype(np.int64)
+        pts = (pts[:, None, :] + self._disk[radius][None]).reshape(-1, 2)
+        ok = (pts[:, 0] >= 0) & (pts[:, 0] < self.height) & (pts[:, 1] >= 0)
+        ok &= pts[:, 1] < self.width
+        pts = pts[ok]
+        img[pts[:, 0], pts[:, 1]] = colour
+
+    def _dot(self, img, p, colour, radius=4):
+        oy, ox = np.mgrid[-radius : radius + 1, -radius : radius + 1]
+        keep = oy**2 + ox**2 <= radius**2
+        pts = np.rint(p).astype(np.int64) + np.stack([oy[keep], ox[keep]], 1)
+        ok = (pts[:, 0] >= 0) & (pts[:, 0] < self.height) & (pts[:, 1] >= 0)
+        ok &= pts[:, 1] < self.width
+        img[pts[ok, 0], pts[ok, 1]] = colour
+
+    def draw(self, batch, i: int) -> np.ndarray:
+        """(height, width, 3) uint8 frame of environment ``i`` of ``batch``."""
+        frames = batch.frames(i)
+        path = batch.tip_path(i)
+        thrust = batch.thrust(i)
+        base = frames[0]
+        centre = 0.5 * (base[:3, 3] + 0.5 * (path[0] + path[1]))
+        img = self.background.copy()
+        start, goal, now = self._px(path, centre)
+        self._line(img, start, goal, PATH, 1)
+        hull = self._px(self.hull @ base[:3, :3].T + base[:3, 3], centre)
+        for k in range(4):
+            self._line(img, hull[k], hull[(k + 1) % 4], HULL, 2)
+        joints = self._px(frames[1:, :3, 3], centre)
+        for a, b in zip(joints[:-1], joints[1:], strict=True):
+            self._line(img, a, b, ARM, 2)
+        for j in joints[:-1]:
+            self._dot(img, j, ARM, 3)
+        self._dot(img, joints[-1], TIP, 4)
+        self._dot(img, now, PATH, 3)
+        if len(self.thruster_pos):
+            pos = self.thruster_pos @ base[:3, :3].T + base[:3, 3]
+            tip = pos + (
+                (self.thruster_dir * (0.5 * thrust / self.thrust_max)[:, None]) @ base[:3, :3].T
+            )
+            for a, b in zip(self._px(pos, centre), self._px(tip, centre), strict=True):
+                self._line(img, a, b, THRUST, 1)
+        return img
+
+    def show(self, frame: np.ndarray, fps: float) -> None:
+        """Display a frame in a window (render_mode="human"; matplotlib only shows it)."""
+        import matplotlib.pyplot as plt
+
+        if self._window is None:
+            plt.ion()
+            fig, ax = plt.subplots()
+            ax.set_axis_off()
+            self._window = (fig, ax.imshow(frame))
+        else:
+            self._window[1].set_data(frame)
+        plt.pause(1.0 / fps)
+
+    def close(self) -> None:
+        if self._window is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._window[0])
+            self._window = None
+
+
+def save_video(frames: Iterable[np.ndarray], path: str | Path, fps: float = 50) -> Path:
+    """Write frames to ``.gif`` (Pillow) or ``.mp4`` (imageio + imageio-ffmpeg)."""
+    path = Path(path)
+    frames = [np.asarray(f, dtype=np.uint8) for f in frames]
+    if not frames:
+        raise ValueError("frames: expected at least one frame")
+    if path.suffix == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in frames]
+        images[0].save(path, save_all=True, append_images=images[1:], duration=1000 / fps, loop=0)
+    elif path.suffix == ".mp4":
+        import imageio.v2 as imageio
+
+        with imageio.get_writer(path, fps=fps, macro_block_size=8) as writer:
+            for f in frames:
+                writer.append_data(f)
+    else:
+        raise ValueError(f"path: expected a .gif or .mp4 file name, got {path.name}")
+    return path
+
+
+def record_episode(
+    env, path: str | Path, policy: Callable[[np.ndarray], np.ndarray] | None = None, seed=0
+) -> Path:
+    """Run one episode of a single env made with ``render_mode="rgb_array"`` and write it to
+    ``path``; ``policy(obs) -> action`` (default: zero action)."""
+    obs, _ = env.reset(seed=seed)
+    frames = [env.render()]
+    while True:
+        action = policy(obs) if policy else np.zeros(env.action_space.shape, np.float32)
+        obs, _, terminated, truncated, _ = env.step(action)
+        frames.append(env.render())
+        if terminated or truncated:
+            break
+    return save_video(frames, path, env.metadata["render_fps"])

@@ -1,0 +1,229 @@
+"""The native vectorised ``UVMS-v0`` environment: a ``gymnasium.vector.VectorEnv`` whose
+batch lives in Rust and is stepped in parallel by one native call per step (GIL released,
+results written into preallocated numpy buffers).
+
+Observation, action and reward are documented in ``docs/env.md``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from uvms_gym import _core
+from uvms_gym._core import Model
+
+#: Control steps per second of simulated time at the default 20 ms period.
+DEFAULT_FPS = 50
+
+
+def resolve_model(model: str | Model) -> Model:
+    """A preset name, a path to a TOML model file, or a ``Model``."""
+    if isinstance(model, Model):
+        return model
+    if not isinstance(model, str):
+        raise TypeError(f"model: expected a preset name, a TOML path or a Model, got {model!r}")
+    if model.endswith(".toml"):
+        return Model.from_toml(model)
+    return Model.preset(model)
+
+
+def as_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """Validate and convert actions to a C-contiguous float32 array of ``shape``.
+
+    Raises TypeError for non-numeric dtypes and ValueError for a wrong shape or non-finite
+    values (checked again natively before anything changes).
+    """
+    arr = np.asarray(actions)
+    if arr.dtype.kind not in "fiu":
+        raise TypeError(f"actions: expected real numbers of shape {shape}, got dtype {arr.dtype}")
+    if arr.shape != shape:
+        raise ValueError(f"actions: expected shape {shape}, got {arr.shape}")
+    arr = np.ascontiguousarray(arr, dtype=np.float32)
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"actions: element {tuple(int(i) for i in bad)} is not finite")
+    return arr
+
+
+def seeds_for(seed: int | list[int | None] | None, num_envs: int) -> list[int | None]:
+    """Gymnasium's convention: int -> [seed + i]; list -> one per env; None -> keep streams."""
+    if seed is None:
+        return [None] * num_envs
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        if seed < 0:
+            raise ValueError(f"seed: expected a non-negative integer, got {seed}")
+        return [int(seed) + i for i in range(num_envs)]
+    if isinstance(seed, (list, tuple)):
+        if len(seed) != num_envs:
+            raise ValueError(f"seed: expected {num_envs} seeds, got {len(seed)}")
+        out: list[int | None] = []
+        for s in seed:
+            if s is None:
+                out.append(None)
+            elif isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 0:
+                out.append(int(s))
+            else:
+                raise ValueError(f"seed: expected non-negative integers or None, got {s!r}")
+        return out
+    raise TypeError(f"seed: expected an int, a list of ints or None, got {type(seed).__name__}")
+
+
+class UVMSVectorEnv(VectorEnv):
+    """N native UVMS environments (see ``docs/env.md``).
+
+    Args:
+        num_envs: batch size N.
+        model: preset name (``"paper-planar"``, ``"paper-6dof"``), TOML path, or Model.
+        num_threads: rayon worker threads (0 = all cores). Results do not depend on it.
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default) or ``SAME_STEP``.
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
+        copy: return copies of the observation/reward/flag buffers (default) or the
+            internal buffers themselves (fastest; they change on the next step).
+        **task: task settings (``control_dt``, ``payload_range``, ``action_mode``, reward
+            weights, ...; ``uvms_gym._core.TASK_KEYS`` lists them).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": DEFAULT_FPS}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        model: str | Model = "paper-planar",
+        num_threads: int = 0,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        render_mode: str | None = None,
+        copy: bool = True,
+        **task: Any,
+    ):
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode: expected NEXT_STEP or SAME_STEP, got {mode}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode: expected None, 'rgb_array' or 'human', got {render_mode!r}"
+            )
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: expected an integer >= 1, got {num_envs!r}")
+        self.model = resolve_model(model)
+        autoreset = "next_step" if mode == AutoresetMode.NEXT_STEP else "same_step"
+        self._batch = _core.Batch(self.model, int(num_envs), num_threads, autoreset, **task)
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.copy = copy
+        self.metadata = dict(self.metadata)
+        self.metadata["autoreset_mode"] = mode
+        self.metadata["render_fps"] = round(1.0 / self._batch.control_dt)
+        n, od, na = self.num_envs, self._batch.obs_dim, self._batch.action_dim
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (na,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+        self.info_fields = list(self._batch.info_fields)
+        self.obs_layout = list(self._batch.obs_layout)
+        self._obs = np.zeros((n, od), np.float32)
+        self._reward = np.zeros(n, np.float64)
+        self._terminated = np.zeros(n, np.bool_)
+        self._truncated = np.zeros(n, np.bool_)
+        self._info = np.zeros((n, len(self.info_fields)), np.float64)
+        self._final_obs = np.zeros((n, od), np.float32)
+        self._final_info = np.zeros((n, len(self.info_fields)), np.float64)
+        self._ended = np.zeros(n, np.bool_)
+        self._seeded = False
+        self._renderer = None
+
+    @property
+    def batch(self) -> _core.Batch:
+        """The native batch (for native policies such as the paper's controller)."""
+        return self._batch
+
+    def _infos(self, rows: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
+        infos: dict[str, Any] = {}
+        for k, name in enumerate(self.info_fields):
+            col = rows[:, k].copy()
+            infos[name] = col.astype(np.bool_) if name == "diverged" else col
+            infos["_" + name] = mask.copy()
+        return infos
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ):
+        super().reset(seed=seed if isinstance(seed, int) else None)
+        seeds = seeds_for(seed, self.num_envs)
+        if not self._seeded and all(s is None for s in seeds):
+            entropy = np.random.SeedSequence().generate_state(self.num_envs, np.uint64)
+            seeds = [int(s >> np.uint64(1)) for s in entropy]
+        self._seeded = True
+        mask = None
+        options = dict(options or {})
+        if "reset_mask" in options:
+            mask = options.pop("reset_mask")
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_:
+                raise TypeError("options['reset_mask']: expected a numpy bool array")
+            if mask.shape != (self.num_envs,):
+                raise ValueError(
+                    f"options['reset_mask']: expected shape ({self.num_envs},), got {mask.shape}"
+                )
+            if not mask.any():
+                raise ValueError("options['reset_mask']: expected at least one True value")
+        if options:
+            raise ValueError(f"options: unknown keys {sorted(options)}; expected 'reset_mask'")
+        self._batch.reset(self._obs, self._info, seeds, mask)
+        shown = np.ones(self.num_envs, np.bool_) if mask is None else mask
+        obs = self._obs.copy() if self.copy else self._obs
+        return obs, self._infos(self._info, shown)
+
+    def step(self, actions: Any):
+        acts = as_actions(actions, (self.num_envs, self._batch.action_dim))
+        self._batch.step(
+            acts,
+            self._obs,
+            self._reward,
+            self._terminated,
+            self._truncated,
+            self._info,
+            self._final_obs,
+            self._final_info,
+            self._ended,
+        )
+        infos = self._infos(self._info, np.ones(self.num_envs, np.bool_))
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP and self._ended.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(self._ended):
+                final_obs[i] = self._final_obs[i].copy()
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = self._ended.copy()
+            infos["final_info"] = self._infos(self._final_info, self._ended)
+            infos["_final_info"] = self._ended.copy()
+        if self.copy:
+            return (
+                self._obs.copy(),
+                self._reward.copy(),
+                self._terminated.copy(),
+                self._truncated.copy(),
+                infos,
+            )
+        return self._obs, self._reward, self._terminated, self._truncated, infos
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode")
+            return None
+        from uvms_gym.render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.model)
+        frames = tuple(self._renderer.draw(self._batch, i) for i in range(self.num_envs))
+        if self.render_mode == "human":
+            self._renderer.show(frames[0], self.metadata["render_fps"])
+            return None
+        return frames
+
+    def close_extras(self, **kwargs: Any):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
