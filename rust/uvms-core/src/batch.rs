@@ -521,7 +521,7 @@ fn step_env(
     for (p, a) in env.slots.prev_action.iter_mut().zip(act) {
         *p = (*a as f64).clamp(-1.0, 1.0);
     }
-    w.backup.clone_from(&w.state);
+    w.backup.copy_from(&w.state);
     let ok = w
         .stepper
         .advance(
@@ -535,7 +535,7 @@ fn step_env(
         .is_ok()
         && w.state.zeta.iter().all(|z| z.abs() <= cfg.max_speed);
     if !ok {
-        w.state.clone_from(&w.backup);
+        w.state.copy_from(&w.backup);
     }
     store(w, &mut env.slots);
     env.slots.meta.time += cfg.control_dt;

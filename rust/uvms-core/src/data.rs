@@ -12,8 +12,6 @@ pub struct Data {
     pub local: Vec<Pose>,
     /// Body frames in the earth frame (index 0: the vehicle).
     pub world: Vec<Pose>,
-    /// Motion transforms parent → body `i` (index 0 unused).
-    pub xm: Vec<Matrix6<f64>>,
     /// Body twists, spatial accelerations and net wrenches (body frames).
     pub vel: Vec<Vector6<f64>>,
     pub acc: Vec<Vector6<f64>>,
@@ -44,7 +42,6 @@ impl Data {
         Self {
             local: vec![Pose::identity(); nb],
             world: vec![Pose::identity(); nb],
-            xm: vec![Matrix6::identity(); nb],
             vel: vec![Vector6::zeros(); nb],
             acc: vec![Vector6::zeros(); nb],
             force: vec![Vector6::zeros(); nb],

@@ -60,6 +60,7 @@ pub fn rnea_full(model: &Model, data: &mut Data, terms: Terms) {
     let env = &model.env;
     let nb = model.bodies.len();
     let gravity_earth = Vector3::new(0.0, 0.0, env.g);
+    let still_water = env.current == Vector3::zeros();
     for i in 0..nb {
         let (v, a) = if i == 0 {
             let v = Vector6::from_column_slice(&data.zeta_full.as_slice()[..6]);
@@ -70,9 +71,9 @@ pub fn rnea_full(model: &Model, data: &mut Data, terms: Terms) {
             let qd = data.zeta_full[5 + i];
             let qdd = data.zeta_dot_full[5 + i];
             let s = stack(&Vector3::zeros(), &axis);
-            let x = &data.xm[i];
-            let v = x * data.vel[i - 1] + s * qd;
-            let a = x * data.acc[i - 1] + s * qdd + cross_motion(&v, &(s * qd));
+            let x = &data.local[i];
+            let v = x.motion_to_child(&data.vel[i - 1]) + s * qd;
+            let a = x.motion_to_child(&data.acc[i - 1]) + s * qdd + cross_motion(&v, &(s * qd));
             (v, a)
         };
         data.vel[i] = v;
@@ -81,12 +82,18 @@ pub fn rnea_full(model: &Model, data: &mut Data, terms: Terms) {
         let mut f = body.inertia * a;
         let rot = data.world[i].rot;
         if terms.motion {
-            let vc = rot.transpose() * env.current;
-            let vr = v - stack(&vc, &Vector3::zeros());
-            f += cross_force(&v, &(body.inertia_rb * v));
-            f += cross_force(&vr, &(body.added_mass * vr));
-            // Fluid acceleration seen in the body frame: ν̇_r = ν̇ + [ω × v_c; 0].
-            f += body.added_mass * stack(&ang(&v).cross(&vc), &Vector3::zeros());
+            let vr = if still_water {
+                f += cross_force(&v, &(body.inertia * v));
+                v
+            } else {
+                let vc = rot.transpose() * env.current;
+                let vr = v - stack(&vc, &Vector3::zeros());
+                f += cross_force(&v, &(body.inertia_rb * v));
+                f += cross_force(&vr, &(body.added_mass * vr));
+                // Fluid acceleration seen in the body frame: ν̇_r = ν̇ + [ω × v_c; 0].
+                f += body.added_mass * stack(&ang(&v).cross(&vc), &Vector3::zeros());
+                vr
+            };
             if i == 0 {
                 for k in 0..6 {
                     let d = model.linear_damping[k] + model.quadratic_damping[k] * vr[k].abs();
@@ -150,8 +157,7 @@ pub fn crba(model: &Model, data: &mut Data) {
         data.composite[i] = model.bodies[i].inertia;
     }
     for i in (1..nb).rev() {
-        let x = data.xm[i];
-        let ic = x.transpose() * data.composite[i] * x;
+        let ic = data.local[i].inertia_to_parent(&data.composite[i]);
         data.composite[i - 1] += ic;
     }
     let m = &mut data.mass_full;
@@ -163,7 +169,7 @@ pub fn crba(model: &Model, data: &mut Data) {
         m[(col, col)] = s.dot(&f);
         let mut j = i;
         while j > 0 {
-            f = data.xm[j].transpose() * f;
+            f = data.local[j].force_to_parent(&f);
             j -= 1;
             if j > 0 {
                 let v = model.joints[j - 1].axis.dot(&ang(&f));

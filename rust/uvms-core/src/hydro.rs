@@ -26,18 +26,8 @@ pub struct Cylinder {
     pub skin_friction_coefficient: f64,
 }
 
-const GL4_X: [f64; 4] = [
-    -0.861_136_311_594_052_6,
-    -0.339_981_043_584_856_3,
-    0.339_981_043_584_856_3,
-    0.861_136_311_594_052_6,
-];
-const GL4_W: [f64; 4] = [
-    0.347_854_845_137_453_8,
-    0.652_145_154_862_546_2,
-    0.652_145_154_862_546_2,
-    0.347_854_845_137_453_8,
-];
+const GL_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
+const GL_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
 
 /// 6x6 added-mass matrix (linear-first, at the link origin) of a slender cylinder:
 /// per unit length `ρ π D²/4 · (C_a (I − d dᵀ) + C_a,axial d dᵀ)`, integrated along the axis.
@@ -80,7 +70,7 @@ pub fn cylinder_drag(cyl: &Cylinder, v_rel: &Vector6<f64>, rho: f64) -> Vector6<
     let mut segment = |s0: f64, s1: f64| {
         let half = 0.5 * (s1 - s0);
         let mid = 0.5 * (s1 + s0);
-        for (xi, wi) in GL4_X.iter().zip(GL4_W.iter()) {
+        for (xi, wi) in GL_X.iter().zip(GL_W.iter()) {
             let s = mid + half * xi;
             let vn = a_n + b * s;
             let f = vn * (-k_n * vn.norm() * wi * half);
@@ -118,7 +108,7 @@ mod tests {
 
     /// Midpoint-rule reference with many strips.
     fn reference(c: &Cylinder, v_rel: &Vector6<f64>, rho: f64) -> Vector6<f64> {
-        let n = 200_000;
+        let n = 20_000;
         let ds = c.length / n as f64;
         let v = Vector3::new(v_rel[0], v_rel[1], v_rel[2]);
         let w = Vector3::new(v_rel[3], v_rel[4], v_rel[5]);
@@ -166,7 +156,8 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
-        for _ in 0..200 {
+        let mut worst: f64 = 0.0;
+        for _ in 0..2000 {
             let v = Vector6::new(rnd(), rnd(), rnd(), 3.0 * rnd(), 3.0 * rnd(), 3.0 * rnd());
             let got = cylinder_drag(&c, &v, 1025.0);
             let exact = reference(&c, &v, 1025.0);
@@ -180,7 +171,9 @@ mod tests {
                 (gm - em).norm() <= 0.01 * em.norm() + 1e-9,
                 "moment {got:?} vs {exact:?}"
             );
+            worst = worst.max((gf - ef).norm() / ef.norm()).max((gm - em).norm() / em.norm());
         }
+        println!("worst relative error {worst:.2e}");
     }
 
     #[test]

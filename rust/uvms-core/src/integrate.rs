@@ -50,6 +50,14 @@ impl State {
         [self.position.x, self.position.y, self.position.z, r, p, y]
     }
 
+    /// Copy `other` into `self` without allocating (same model sizes).
+    pub fn copy_from(&mut self, other: &State) {
+        self.position = other.position;
+        self.attitude = other.attitude;
+        self.q.copy_from(&other.q);
+        self.zeta.copy_from(&other.zeta);
+    }
+
     pub fn is_finite(&self) -> bool {
         self.position.iter().all(|x| x.is_finite())
             && self.attitude.coords.iter().all(|x| x.is_finite())

@@ -9,7 +9,7 @@ use crate::model::Model;
 use crate::spatial::{axis_rotation, Pose};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
-/// Fill `data.local`, `data.world` and `data.xm` for a configuration.
+/// Fill `data.local` and `data.world` for a configuration.
 pub fn update(model: &Model, data: &mut Data, pos: &Vector3<f64>, rot: &Matrix3<f64>, q: &[f64]) {
     debug_assert_eq!(q.len(), model.njoints());
     data.world[0] = Pose::new(*rot, *pos);
@@ -17,7 +17,6 @@ pub fn update(model: &Model, data: &mut Data, pos: &Vector3<f64>, rot: &Matrix3<
         let i = k + 1;
         let local = Pose::new(j.origin.rot * axis_rotation(&j.axis, q[k]), j.origin.pos);
         data.local[i] = local;
-        data.xm[i] = local.motion_matrix();
         data.world[i] = data.world[i - 1].compose(&local);
     }
 }

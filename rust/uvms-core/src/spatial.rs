@@ -125,6 +125,27 @@ impl Pose {
         x.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
         x
     }
+
+    /// `Xᵀ A X` for a symmetric 6x6 inertia-like matrix `A` given in child coordinates (at
+    /// the child origin): the same matrix in parent coordinates at the parent origin, with
+    /// `X = motion_matrix()`. Blockwise (rotate, then shift), about 3x cheaper than two
+    /// 6x6 products.
+    pub fn inertia_to_parent(&self, a: &Matrix6<f64>) -> Matrix6<f64> {
+        let r = &self.rot;
+        let a11 = r * a.fixed_view::<3, 3>(0, 0) * r.transpose();
+        let a12 = r * a.fixed_view::<3, 3>(0, 3) * r.transpose();
+        let a22 = r * a.fixed_view::<3, 3>(3, 3) * r.transpose();
+        // T A' Tᵀ with T = [[1, 0], [P, 1]], P = [p]×, Pᵀ = −P.
+        let p = skew(&self.pos);
+        let b12 = a12 - a11 * p;
+        let b22 = a22 + p * a12 - a12.transpose() * p - p * a11 * p;
+        let mut out = Matrix6::zeros();
+        out.fixed_view_mut::<3, 3>(0, 0).copy_from(&a11);
+        out.fixed_view_mut::<3, 3>(0, 3).copy_from(&b12);
+        out.fixed_view_mut::<3, 3>(3, 0).copy_from(&b12.transpose());
+        out.fixed_view_mut::<3, 3>(3, 3).copy_from(&b22);
+        out
+    }
 }
 
 /// Rotation matrix of angle `q` (rad) about a unit axis.
@@ -172,6 +193,15 @@ mod tests {
         assert!((x.transpose() * f - p.force_to_parent(&f)).norm() < 1e-14);
         // Power is frame-invariant: (Xv)·f_child = v·(Xᵀ f_child).
         assert!(((x * v).dot(&f) - v.dot(&p.force_to_parent(&f))).abs() < 1e-14);
+    }
+
+    #[test]
+    fn inertia_transform_matches_matrix_form() {
+        let p = pose();
+        let mut a = Matrix6::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 - 4.0);
+        a = a + a.transpose();
+        let x = p.motion_matrix();
+        assert!((p.inertia_to_parent(&a) - x.transpose() * a * x).norm() < 1e-12 * a.norm());
     }
 
     #[test]
