@@ -13,5 +13,9 @@ fn main() {
         kinematics::update(&model, &mut data, &s.position, &rot, s.q.as_slice());
         dynamics::forward(&model, &mut data, s.zeta.as_slice(), &tau, &mut out).unwrap();
     }
-    println!("{:.3} us per forward dynamics ({})", t.elapsed().as_secs_f64() / n as f64 * 1e6, out[0]);
+    println!(
+        "{:.3} us per forward dynamics ({})",
+        t.elapsed().as_secs_f64() / n as f64 * 1e6,
+        out[0]
+    );
 }

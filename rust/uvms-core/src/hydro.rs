@@ -171,7 +171,9 @@ mod tests {
                 (gm - em).norm() <= 0.01 * em.norm() + 1e-9,
                 "moment {got:?} vs {exact:?}"
             );
-            worst = worst.max((gf - ef).norm() / ef.norm()).max((gm - em).norm() / em.norm());
+            worst = worst
+                .max((gf - ef).norm() / ef.norm())
+                .max((gm - em).norm() / em.norm());
         }
         println!("worst relative error {worst:.2e}");
     }
