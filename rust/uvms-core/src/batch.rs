@@ -417,6 +417,35 @@ impl Batch {
     }
 }
 
+impl Batch {
+    /// Step the batch `steps` times with zero actions entirely in Rust (buffers allocated
+    /// once here); returns the seconds spent stepping. The "Rust alone" throughput figure.
+    pub fn bench(&mut self, steps: usize) -> f64 {
+        let (n, od, na) = (self.num_envs(), self.obs_dim, self.action_dim);
+        let actions = vec![0.0f32; n * na];
+        let (mut obs, mut fobs) = (vec![0.0f32; n * od], vec![0.0f32; n * od]);
+        let (mut info, mut finfo) = (vec![0.0; n * NINFO], vec![0.0; n * NINFO]);
+        let mut reward = vec![0.0; n];
+        let (mut te, mut tr, mut ended) = (vec![false; n], vec![false; n], vec![false; n]);
+        let t0 = std::time::Instant::now();
+        for _ in 0..steps {
+            let bufs = StepBuffers {
+                obs: &mut obs,
+                reward: &mut reward,
+                terminated: &mut te,
+                truncated: &mut tr,
+                info: &mut info,
+                final_obs: &mut fobs,
+                final_info: &mut finfo,
+                ended: &mut ended,
+            };
+            self.step(&actions, bufs)
+                .expect("buffers sized for this batch");
+        }
+        t0.elapsed().as_secs_f64()
+    }
+}
+
 /// This thread's scratch (each rayon worker has its own; uncontended).
 fn lock(workers: &[Mutex<Worker>]) -> std::sync::MutexGuard<'_, Worker> {
     let i = rayon::current_thread_index().unwrap_or(0) % workers.len();

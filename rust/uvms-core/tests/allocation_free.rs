@@ -1,8 +1,12 @@
 //! The stepping path allocates nothing: a counting global allocator watches forward
-//! dynamics and RK4 / semi-implicit Euler steps after the scratch has been built.
+//! dynamics, RK4 / semi-implicit Euler steps and batched environment steps (1 and 2
+//! threads, with autoresets) after the scratch has been built. One test function: the
+//! counter is global, so nothing else may run concurrently in this binary.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
+use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
+use uvms_core::task::TaskConfig;
 use uvms_core::{dynamics, kinematics, Data, Integrator, Model, State, Stepper};
 
 struct Counting;
@@ -49,6 +53,48 @@ fn stepping_does_not_allocate() {
             0,
             "{name}: {} allocations while stepping",
             after - before
+        );
+    }
+
+    for threads in [1, 2] {
+        // Short episodes so that SAME_STEP autoresets happen inside the measured steps.
+        let cfg = TaskConfig {
+            episode_seconds: 0.2,
+            ..TaskConfig::default()
+        };
+        let model = Model::preset("paper-planar").unwrap();
+        let mut b = Batch::new(model, cfg, 16, threads, Autoreset::SameStep).unwrap();
+        let (n, od) = (b.num_envs(), b.obs_dim());
+        let (mut obs, mut fobs) = (vec![0f32; n * od], vec![0f32; n * od]);
+        let (mut info, mut finfo) = (vec![0.0; n * NINFO], vec![0.0; n * NINFO]);
+        let mut reward = vec![0.0; n];
+        let (mut te, mut tr, mut ended) = (vec![false; n], vec![false; n], vec![false; n]);
+        b.reset(&[], None, &mut obs, &mut info).unwrap();
+        let acts = vec![0.1f32; n * b.action_dim()];
+        let mut resets = 0;
+        let mut measured = 0;
+        for k in 0..51 {
+            let before = ALLOCS.load(Ordering::SeqCst);
+            let bufs = StepBuffers {
+                obs: &mut obs,
+                reward: &mut reward,
+                terminated: &mut te,
+                truncated: &mut tr,
+                info: &mut info,
+                final_obs: &mut fobs,
+                final_info: &mut finfo,
+                ended: &mut ended,
+            };
+            b.step(&acts, bufs).unwrap();
+            if k > 0 {
+                measured += ALLOCS.load(Ordering::SeqCst) - before;
+            }
+            resets += ended.iter().filter(|e| **e).count();
+        }
+        assert!(resets > 0, "no autoreset was exercised");
+        assert_eq!(
+            measured, 0,
+            "{threads} threads: {measured} allocations in 50 batch steps"
         );
     }
 }

@@ -356,6 +356,13 @@ impl PyBatch {
         ))
     }
 
+    /// Step `steps` times with zero actions entirely in Rust (GIL released); returns the
+    /// seconds spent: the Rust-only throughput baseline of `uvms-gym bench`.
+    fn bench_native(&mut self, py: Python<'_>, steps: usize) -> f64 {
+        let batch = &mut self.batch;
+        py.detach(|| batch.bench(steps))
+    }
+
     /// Thrusts (k,) applied to environment `i` in its last step, N.
     fn thrust<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
         self.check_index(i)?;

@@ -1,0 +1,128 @@
+//! The batch: determinism across batch sizes and thread counts,
+//! divergence confined to one environment, autoreset semantics.
+
+use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
+use uvms_core::task::TaskConfig;
+use uvms_core::Model;
+
+struct Bufs {
+    obs: Vec<f32>,
+    reward: Vec<f64>,
+    te: Vec<bool>,
+    tr: Vec<bool>,
+    info: Vec<f64>,
+    fobs: Vec<f32>,
+    finfo: Vec<f64>,
+    ended: Vec<bool>,
+}
+
+impl Bufs {
+    fn new(b: &Batch) -> Self {
+        let (n, od) = (b.num_envs(), b.obs_dim());
+        Self {
+            obs: vec![0.0; n * od],
+            reward: vec![0.0; n],
+            te: vec![false; n],
+            tr: vec![false; n],
+            info: vec![0.0; n * NINFO],
+            fobs: vec![0.0; n * od],
+            finfo: vec![0.0; n * NINFO],
+            ended: vec![false; n],
+        }
+    }
+    fn step(&mut self, b: &mut Batch, actions: &[f32]) {
+        b.step(
+            actions,
+            StepBuffers {
+                obs: &mut self.obs,
+                reward: &mut self.reward,
+                terminated: &mut self.te,
+                truncated: &mut self.tr,
+                info: &mut self.info,
+                final_obs: &mut self.fobs,
+                final_info: &mut self.finfo,
+                ended: &mut self.ended,
+            },
+        )
+        .unwrap();
+    }
+}
+
+fn batch(n: usize, threads: usize, cfg: TaskConfig) -> Batch {
+    Batch::new(
+        Model::preset("paper-planar").unwrap(),
+        cfg,
+        n,
+        threads,
+        Autoreset::SameStep,
+    )
+    .unwrap()
+}
+
+/// Deterministic actions for env i at step k.
+fn action(i: usize, k: usize, na: usize) -> Vec<f32> {
+    (0..na)
+        .map(|j| (((i * 31 + k * 7 + j * 13) % 17) as f32 / 8.0 - 1.0) * 0.3)
+        .collect()
+}
+
+fn run(n: usize, threads: usize, steps: usize) -> Vec<Vec<f32>> {
+    let mut b = batch(n, threads, TaskConfig::default());
+    let mut bufs = Bufs::new(&b);
+    let seeds: Vec<Option<u64>> = (0..n).map(|i| Some(100 + i as u64)).collect();
+    b.reset(&seeds, None, &mut bufs.obs, &mut bufs.info)
+        .unwrap();
+    let na = b.action_dim();
+    let mut trace = vec![Vec::new(); n];
+    for k in 0..steps {
+        let acts: Vec<f32> = (0..n).flat_map(|i| action(i, k, na)).collect();
+        bufs.step(&mut b, &acts);
+        for (i, t) in trace.iter_mut().enumerate() {
+            t.extend_from_slice(&bufs.obs[i * b.obs_dim()..(i + 1) * b.obs_dim()]);
+            t.push(bufs.reward[i] as f32);
+        }
+    }
+    trace
+}
+
+#[test]
+fn trajectories_do_not_depend_on_batch_size_or_threads() {
+    let reference = run(3, 1, 60);
+    for (n, threads) in [(3, 2), (7, 2), (7, 1)] {
+        let t = run(n, threads, 60);
+        for i in 0..3 {
+            // Env i's actions depend on i only, seeds are 100 + i: identical bits.
+            assert_eq!(
+                t[i], reference[i],
+                "env {i} differs with n = {n}, threads = {threads}"
+            );
+        }
+    }
+}
+
+#[test]
+fn rejects_non_finite_actions_without_changing_state() {
+    let mut b = batch(4, 1, TaskConfig::default());
+    let mut bufs = Bufs::new(&b);
+    b.reset(&[], None, &mut bufs.obs, &mut bufs.info).unwrap();
+    let before = b.env_state(2);
+    let mut acts = vec![0.0f32; 4 * b.action_dim()];
+    acts[2 * b.action_dim() + 1] = f32::NAN;
+    let err = b
+        .step(
+            &acts,
+            StepBuffers {
+                obs: &mut bufs.obs,
+                reward: &mut bufs.reward,
+                terminated: &mut bufs.te,
+                truncated: &mut bufs.tr,
+                info: &mut bufs.info,
+                final_obs: &mut bufs.fobs,
+                final_info: &mut bufs.finfo,
+                ended: &mut bufs.ended,
+            },
+        )
+        .unwrap_err();
+    assert!(err.contains("[2, 1]") && err.contains("NaN"), "{err}");
+    assert_eq!(b.env_state(2).0, before.0);
+}
