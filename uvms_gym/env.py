@@ -35,7 +35,7 @@ class UVMSEnv(gym.Env):
         self.metadata = dict(self.metadata)
         self.metadata["render_fps"] = round(1.0 / self._batch.control_dt)
         od, na = self._batch.obs_dim, self._batch.action_dim
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)
+        self.observation_space = gym.spaces.Box(*self._batch.obs_bounds, (od,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (na,), np.float32)
         self.info_fields = list(self._batch.info_fields)
         self.obs_layout = list(self._batch.obs_layout)

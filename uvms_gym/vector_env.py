@@ -119,7 +119,7 @@ class UVMSVectorEnv(VectorEnv):
         self.metadata["autoreset_mode"] = mode
         self.metadata["render_fps"] = round(1.0 / self._batch.control_dt)
         n, od, na = self.num_envs, self._batch.obs_dim, self._batch.action_dim
-        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (od,), np.float32)
+        self.single_observation_space = gym.spaces.Box(*self._batch.obs_bounds, (od,), np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (na,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
@@ -152,8 +152,8 @@ class UVMSVectorEnv(VectorEnv):
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ):
-        super().reset(seed=seed if isinstance(seed, int) else None)
         seeds = seeds_for(seed, self.num_envs)
+        super().reset(seed=seed if isinstance(seed, int) else None)
         if not self._seeded and all(s is None for s in seeds):
             entropy = np.random.SeedSequence().generate_state(self.num_envs, np.uint64)
             seeds = [int(s >> np.uint64(1)) for s in entropy]

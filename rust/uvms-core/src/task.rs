@@ -374,3 +374,59 @@ pub fn obs_layout(model: &Model, action_dim: usize) -> Vec<(&'static str, usize,
     }
     out
 }
+
+/// Bounds (low, high) of every observation entry, by block (see [`obs_layout`]). They hold
+/// for every observation the task emits: speeds beyond `max_speed` end the episode as a
+/// divergence with the last finite state, joints leave their limits by at most one step
+/// at `max_speed`, and 10 σ of noise is allowed for. Positions (no physical bound) get
+/// ±1000 m.
+pub fn obs_bounds(model: &Model, cfg: &TaskConfig, action_dim: usize) -> (Vec<f32>, Vec<f32>) {
+    let pi = std::f64::consts::PI;
+    let noise = 10.0 * cfg.obs_noise;
+    let speed = cfg.max_speed + noise + 1e-3;
+    let step = cfg.max_speed * cfg.control_dt;
+    let reach = 1000.0;
+    let extent = |r: [f64; 2]| r[0].abs().max(r[1].abs());
+    let tip_speed = 1.5
+        * (extent(cfg.dx_range).powi(2)
+            + extent(cfg.dy_range).powi(2)
+            + extent(cfg.dz_range).powi(2))
+        .sqrt()
+        / cfg.duration_range[0]
+        + 1.0;
+    let tip_rate = 1.5 * extent(cfg.dpitch_range) / cfg.duration_range[0] + 1.0;
+    let (mut lo, mut hi) = (Vec::new(), Vec::new());
+    let mut push = |l: f64, h: f64| {
+        lo.push(l as f32);
+        hi.push(h as f32);
+    };
+    for &i in &model.free_vehicle {
+        let b = if i < 3 { reach } else { pi + noise };
+        push(-b, b);
+    }
+    for _ in &model.free_vehicle {
+        push(-speed, speed);
+    }
+    for j in &model.joints {
+        push(j.lower - step - noise - 1e-3, j.upper + step + noise + 1e-3);
+    }
+    for _ in &model.joints {
+        push(-speed, speed);
+    }
+    for &i in &model.free_vehicle {
+        let b = if i < 3 { reach } else { pi };
+        push(-b, b);
+    }
+    for &i in &model.free_vehicle {
+        let b = if i < 3 { tip_speed } else { tip_rate };
+        push(-b, b);
+    }
+    push(0.0, 1.0);
+    for _ in 0..3 {
+        push(-reach, reach);
+    }
+    for _ in 0..action_dim {
+        push(-1.0, 1.0);
+    }
+    (lo, hi)
+}

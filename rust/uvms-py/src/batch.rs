@@ -244,6 +244,19 @@ impl PyBatch {
             .map(|(n, a, l)| (n.to_string(), a, l))
             .collect()
     }
+    /// (low, high) float32 bounds of the observation (obs_dim each).
+    #[getter]
+    fn obs_bounds<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let (lo, hi) = uvms_core::task::obs_bounds(
+            self.batch.model(),
+            self.batch.config(),
+            self.batch.action_dim(),
+        );
+        (lo.into_pyarray(py), hi.into_pyarray(py))
+    }
     #[getter]
     fn info_fields(&self) -> Vec<&'static str> {
         INFO_FIELDS.to_vec()
@@ -388,6 +401,46 @@ impl PyBatch {
             })
             .into_pyarray(py),
         )
+    }
+
+    /// The current episode of environment `i` as a dict: `start_position` (3,),
+    /// `start_rotation` (3, 3) (earth frame), `offset` (3,) m, `rotation_offset` (3,)
+    /// rotation vector rad, `duration` s, `payload_mass` kg, `time` s.
+    fn episode<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
+        self.check_index(i)?;
+        let (_, t, line) = self.batch.env_state(i);
+        let d = PyDict::new(py);
+        d.set_item(
+            "start_position",
+            line.start.pos.as_slice().to_vec().into_pyarray(py),
+        )?;
+        let r = line.start.rot;
+        let rot = numpy::ndarray::Array2::from_shape_fn((3, 3), |(a, b)| r[(a, b)]);
+        d.set_item("start_rotation", rot.into_pyarray(py))?;
+        d.set_item("offset", line.dp.as_slice().to_vec().into_pyarray(py))?;
+        d.set_item(
+            "rotation_offset",
+            line.dr.as_slice().to_vec().into_pyarray(py),
+        )?;
+        d.set_item("duration", line.duration)?;
+        d.set_item(
+            "payload_mass",
+            self.batch
+                .env_model(i)
+                .bodies
+                .iter()
+                .map(|b| b.mass)
+                .sum::<f64>()
+                - self
+                    .batch
+                    .model()
+                    .bodies
+                    .iter()
+                    .map(|b| b.mass)
+                    .sum::<f64>(),
+        )?;
+        d.set_item("time", t)?;
+        Ok(d)
     }
 
     /// Desired tip path of environment `i`: (start (3,), goal (3,), desired now (3,)),

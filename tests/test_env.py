@@ -1,0 +1,327 @@
+"""UVMS-v0 as a Gymnasium / SB3 environment."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import tomllib
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode
+
+import uvms_gym  # noqa: F401  (registers the envs)
+from uvms_gym import Model
+from uvms_gym.vector_env import UVMSVectorEnv
+
+SHORT = {"episode_seconds": 0.3}  # 15 steps: autoresets happen in short tests
+MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
+
+
+def actions_for(space: gym.spaces.Box, steps: int, seed: int = 0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [rng.uniform(-0.4, 0.4, space.shape).astype(np.float32) for _ in range(steps)]
+
+
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+@pytest.mark.parametrize("env_id", ["UVMS-v0", "UVMS6DOF-v0"])
+def test_gymnasium_env_checker(env_id, render_mode):
+    env = gym.make(env_id, render_mode=render_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker's warnings are failures here
+        check_env(env.unwrapped, skip_render_check=render_mode is None)
+    env.close()
+
+
+def test_sb3_env_checker():
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make("UVMS-v0")
+    sb3_check_env(env.unwrapped, warn=True)
+
+
+def test_registration_and_metadata():
+    venv = gym.make_vec("UVMS-v0", num_envs=4)
+    assert isinstance(venv, UVMSVectorEnv)
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    assert venv.metadata["render_fps"] == 50  # 20 ms control step
+    same = gym.make_vec(
+        "UVMS-v0",
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        control_dt=0.01,
+    )
+    assert same.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert same.metadata["render_fps"] == 100
+    six = gym.make("UVMS6DOF-v0")
+    assert six.unwrapped.model.free_dofs == ["surge", "sway", "heave", "roll", "pitch", "yaw"]
+    assert six.observation_space.shape == (44,) and six.action_space.shape == (10,)
+    assert gym.make("UVMS-v0").observation_space.shape == (29,)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_native_vector_env_equals_sync_vector_env(mode):
+    n, steps = 3, 40
+    native = gym.make_vec("UVMS-v0", num_envs=n, autoreset_mode=mode, **SHORT)
+    sync = gym.make_vec(
+        "UVMS-v0",
+        num_envs=n,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": mode},
+        **SHORT,
+    )
+    o1, _ = native.reset(seed=7)
+    o2, _ = sync.reset(seed=7)
+    np.testing.assert_array_equal(o1, o2)
+    ended = 0
+    for a in actions_for(native.action_space, steps):
+        r1 = native.step(a)
+        r2 = sync.step(a)
+        for x, y in zip(r1[:4], r2[:4], strict=True):
+            np.testing.assert_array_equal(x, y)
+        ended += int(np.sum(r1[2] | r1[3]))
+        if mode == AutoresetMode.SAME_STEP and "final_obs" in r2[4]:
+            np.testing.assert_array_equal(r1[4]["_final_obs"], r2[4]["_final_obs"])
+            for i in np.flatnonzero(r2[4]["_final_obs"]):
+                np.testing.assert_array_equal(r1[4]["final_obs"][i], r2[4]["final_obs"][i])
+                for key in ("tip_error", "energy", "reward_track"):
+                    assert r1[4]["final_info"][key][i] == r2[4]["final_info"][key][i]
+    assert ended >= n  # every env finished at least one episode
+
+
+def trajectory(num_envs: int, num_threads: int, steps: int = 30) -> np.ndarray:
+    env = UVMSVectorEnv(num_envs, num_threads=num_threads, obs_noise=0.01, **SHORT)
+    obs, _ = env.reset(seed=11)
+    out = [obs[:2]]
+    for k in range(steps):
+        rng = np.random.default_rng(k)
+        a = rng.uniform(-0.3, 0.3, (num_envs, env.single_action_space.shape[0]))
+        a[:2] = np.float32(0.2 * np.sin(k + np.arange(2)[:, None]))
+        obs, reward, *_ = env.step(a.astype(np.float32))
+        out.append(obs[:2])
+        out.append(np.repeat(reward[:2, None], obs.shape[1], 1).astype(np.float32))
+    return np.concatenate(out)
+
+
+def test_same_seed_same_trajectory_for_any_batch_size_and_threads():
+    ref = trajectory(2, 1)
+    for n, threads in [(2, 2), (5, 1), (64, 2)]:
+        np.testing.assert_array_equal(trajectory(n, threads), ref)
+
+
+def test_reset_mask_resets_only_masked_envs():
+    env = UVMSVectorEnv(4)
+    obs0, _ = env.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = env.step(np.full((4, 7), 0.2, np.float32))
+    mask = np.array([True, False, True, False])
+    obs2, info = env.reset(seed=3, options={"reset_mask": mask})
+    np.testing.assert_array_equal(obs2[mask], obs0[mask])
+    np.testing.assert_array_equal(obs2[~mask], obs[~mask])
+    np.testing.assert_array_equal(info["_tip_error"], mask)
+
+
+def rodrigues(v: np.ndarray) -> np.ndarray:
+    angle = np.linalg.norm(v)
+    if angle < 1e-15:
+        return np.eye(3)
+    k = v / angle
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
+
+
+@pytest.mark.parametrize("env_id", ["UVMS-v0", "UVMS6DOF-v0"])
+def test_reward_terms_recomputed_from_the_state(env_id):
+    weights = {"w_track": 3.0, "w_rm": 7.0, "w_att": 5.0, "w_jl": 0.2, "w_energy": 0.01}
+    env = gym.make(env_id, **weights).unwrapped
+    base = env.model
+    spec = tomllib.loads(base.to_toml())
+    areas = np.array([np.pi * t["propeller_diameter"] ** 2 / 4 for t in spec["thrusters"]])
+    obs, _ = env.reset(seed=5)
+    nt = base.nthrusters
+    for k, a in enumerate(actions_for(env.action_space, 12, seed=2)):
+        obs, reward, terminated, truncated, info = env.step(a)
+        eta, q, zeta, t = env.batch.env_state(0)
+        ep = env.batch.episode(0)
+        model = base.with_payload(ep["payload_mass"], ep["payload_mass"] / 5000.0)
+        # Desired tip: cubic straight line.
+        tau = min(t / ep["duration"], 1.0)
+        s = 3 * tau**2 - 2 * tau**3
+        p_d = ep["start_position"] + s * ep["offset"]
+        r_d = rodrigues(s * ep["rotation_offset"]) @ ep["start_rotation"]
+        p, r = model.end_effector(eta, q)
+        e_p = np.linalg.norm(p_d - p)
+        e_r = np.arccos(np.clip((np.trace(r_d @ r.T) - 1) / 2, -1, 1))
+        cg, cb = model.centers(eta, q)
+        jp1 = 0.5 * np.sum((cg - cb) ** 2)
+        lo, hi = base.joint_limits.T
+        jp2 = 0.5 * np.sum(((2 * q - (hi + lo)) / (hi - lo)) ** 2)
+        jp3 = 0.5 * (eta[3] ** 2 + eta[4] ** 2)
+        thrust = env.batch.thrust(0)
+        lim = base.thrust_limits
+        a64 = np.clip(a.astype(np.float64), -1, 1)
+        np.testing.assert_allclose(
+            thrust, np.where(a64[:nt] >= 0, a64[:nt] * lim[:, 1], -a64[:nt] * lim[:, 0])
+        )
+        torque = a64[nt:] * base.max_torques
+        qdot = zeta[len(base.free_dofs) :]
+        power = np.sum(np.abs(thrust) ** 1.5 / np.sqrt(2 * base.water_density * areas))
+        energy = 0.02 * (power + np.sum(np.abs(torque * qdot)))
+        expected = {
+            "tip_error": e_p,
+            "orientation_error": e_r,
+            "j_p1": jp1,
+            "j_p2": jp2,
+            "j_p3": jp3,
+            "energy": energy,
+            "reward_track": -3.0 * (e_p**2 + (0.3 * e_r) ** 2),
+            "reward_rm": -7.0 * jp1,
+            "reward_att": -5.0 * jp3,
+            "reward_jl": -0.2 * jp2,
+            "reward_energy": -0.01 * energy,
+            "time": 0.02 * (k + 1),
+        }
+        for key, value in expected.items():
+            assert info[key] == pytest.approx(value, rel=1e-7, abs=1e-9), key
+        terms = [info[k] for k in expected if k.startswith("reward_")]
+        assert reward == pytest.approx(sum(terms), rel=1e-12)
+        # The observation blocks hold the state they name.
+        layout = {name: (at, n) for name, at, n in env.obs_layout}
+        at, n = layout["q"]
+        np.testing.assert_allclose(obs[at : at + n], q, rtol=1e-6, atol=1e-6)
+        at, n = layout["rcg_minus_rcb"]
+        np.testing.assert_allclose(obs[at : at + n], cg - cb, rtol=1e-5, atol=1e-6)
+        if terminated or truncated:
+            break
+
+
+def test_bad_input_raises_and_leaves_the_batch_untouched():
+    env = UVMSVectorEnv(3)
+    env.reset(seed=0)
+    before = [env.batch.env_state(i) for i in range(3)]
+    good = np.zeros((3, 7), np.float32)
+    cases = [
+        (np.zeros((3, 6), np.float32), ValueError, r"actions: expected shape \(3, 7\)"),
+        (np.zeros(7, np.float32), ValueError, "actions: expected shape"),
+        (np.full((3, 7), "a"), TypeError, "actions: expected real numbers"),
+        (good + 1j, TypeError, "actions: expected real numbers"),
+        (np.where(np.eye(3, 7) > 0, np.nan, 0).astype(np.float32), ValueError, "not finite"),
+        (np.full((3, 7), np.inf), ValueError, "not finite"),
+    ]
+    for action, error, match in cases:
+        with pytest.raises(error, match=match):
+            env.step(action)
+    for i in range(3):
+        for x, y in zip(env.batch.env_state(i), before[i], strict=True):
+            np.testing.assert_array_equal(x, y)
+    with pytest.raises(TypeError, match="unknown keyword argument `payload`"):
+        UVMSVectorEnv(2, payload=3.0)
+    with pytest.raises(TypeError, match="w_track: expected a number"):
+        UVMSVectorEnv(2, w_track="high")
+    with pytest.raises(ValueError, match="control_dt: expected a finite number > 0"):
+        gym.make("UVMS-v0", control_dt=-0.01)
+    with pytest.raises(ValueError, match="dx_range: expected"):
+        gym.make("UVMS-v0", dx_range=[3.0, -3.0])
+    with pytest.raises(ValueError, match="action_mode"):
+        gym.make("UVMS-v0", action_mode="position")
+    for seed, error in [(-1, ValueError), ("x", TypeError), ([1, 2], ValueError), (1.5, TypeError)]:
+        with pytest.raises(error, match="seed"):
+            env.reset(seed=seed)
+    single = gym.make("UVMS-v0").unwrapped
+    with pytest.raises(ValueError, match="seed"):
+        single.reset(seed=-3)
+    single.reset(seed=1)
+    with pytest.raises(ValueError, match=r"actions: expected shape \(7,\)"):
+        single.step(np.zeros(8))
+
+
+FRAGILE = """
+[[links]]
+name = "feather"
+joint_origin_xyz = [0.0, 0.0, 0.3]
+joint_axis = [0.0, 1.0, 0.0]
+joint_limits = [-3.0, 3.0]
+max_torque = 1000.0
+length = 0.05
+mass = 1e-4
+center_of_mass = [0.0, 0.0, 0.025]
+inertia = [[1e-9, 0.0, 0.0], [0.0, 1e-9, 0.0], [0.0, 0.0, 1e-10]]
+diameter = 0.001
+drag_coefficient = 0.0
+added_mass_coefficient = 0.0
+"""
+
+
+def test_divergence_terminates_only_that_env():
+    # A feather-light fourth link with a 1000 N m motor: full torque blows RK4 up at 20 ms.
+    text = Model.preset("paper-planar").to_toml()
+    cut = text.index("[[thrusters]]")
+    model = Model.from_toml_str(text[:cut] + FRAGILE + text[cut:], "fragile")
+    env = UVMSVectorEnv(4, model=model, payload_range=[0.0, 0.0])
+    env.reset(seed=0)
+    a = np.zeros((4, env.single_action_space.shape[0]), np.float32)
+    a[1, -1] = 1.0
+    obs, reward, terminated, truncated, info = env.step(a)
+    assert info["diverged"].tolist() == [False, True, False, False]
+    assert terminated.tolist() == [False, True, False, False]
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
+    for _ in range(5):
+        obs, reward, terminated, truncated, info = env.step(np.zeros_like(a))
+        assert not info["diverged"].any() and np.all(np.isfinite(obs))
+
+
+def test_rgb_render_and_video(tmp_path):
+    from uvms_gym.render import record_episode
+
+    env = gym.make("UVMS-v0", render_mode="rgb_array", episode_seconds=0.2)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (480, 480, 3) and frame.dtype == np.uint8
+    colours = {tuple(c) for c in frame.reshape(-1, 3)[::7]}
+    assert len(colours) > 20  # hull, arm, path, thrust arrows drawn over the gradient
+    path = record_episode(env, tmp_path / "episode.gif")
+    assert path.stat().st_size > 1000
+    venv = UVMSVectorEnv(2, render_mode="rgb_array")
+    venv.reset(seed=0)
+    frames = venv.render()
+    assert len(frames) == 2 and frames[0].shape == (480, 480, 3)
+
+
+def test_sb3_adapter_semantics():
+    from uvms_gym.sb3 import UVMSVecEnv
+
+    env = UVMSVecEnv(num_envs=3, info_keys=["tip_error"], **SHORT)
+    env.seed(4)
+    obs = env.reset()
+    assert obs.shape == (3, 29)
+    ref = UVMSVectorEnv(3, autoreset_mode=AutoresetMode.SAME_STEP, **SHORT)
+    ref_obs, _ = ref.reset(seed=4)
+    np.testing.assert_array_equal(obs, ref_obs)
+    finished = 0
+    for a in actions_for(env.action_space, 20):
+        acts = np.repeat(a[None], 3, 0)
+        obs, reward, dones, infos = env.step(acts)
+        r_obs, r_rew, r_te, r_tr, r_info = ref.step(acts)
+        np.testing.assert_array_equal(obs, r_obs)
+        assert reward.dtype == np.float32
+        for i in np.flatnonzero(dones):
+            finished += 1
+            np.testing.assert_array_equal(infos[i]["terminal_observation"], r_info["final_obs"][i])
+            assert infos[i]["TimeLimit.truncated"] == bool(r_tr[i] and not r_te[i])
+        assert "tip_error" in infos[0]
+    assert finished >= 3
+
+
+def test_ppo_runs_on_the_adapter():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from uvms_gym.sb3 import UVMSVecEnv
+
+    env = VecNormalize(VecMonitor(UVMSVecEnv(num_envs=4, episode_seconds=1.0)))
+    model = PPO("MlpPolicy", env, n_steps=128, batch_size=128, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=2048)
+    assert model.num_timesteps >= 2048
+    assert len(model.ep_info_buffer) > 0  # VecMonitor saw finished episodes
