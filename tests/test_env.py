@@ -207,8 +207,8 @@ def test_bad_input_raises_and_leaves_the_batch_untouched():
         (np.zeros(7, np.float32), ValueError, "actions: expected shape"),
         (np.full((3, 7), "a"), TypeError, "actions: expected real numbers"),
         (good + 1j, TypeError, "actions: expected real numbers"),
-        (np.where(np.eye(3, 7) > 0, np.nan, 0).astype(np.float32), ValueError, "not finite"),
-        (np.full((3, 7), np.inf), ValueError, "not finite"),
+        (np.where(np.eye(3, 7) > 0, np.nan, 0), ValueError, r"element \[0, 0\] is NaN"),
+        (np.full((3, 7), np.inf), ValueError, "must be finite"),
     ]
     for action, error, match in cases:
         with pytest.raises(error, match=match):

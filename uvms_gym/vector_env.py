@@ -35,19 +35,16 @@ def resolve_model(model: str | Model) -> Model:
 def as_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
     """Validate and convert actions to a C-contiguous float32 array of ``shape``.
 
-    Raises TypeError for non-numeric dtypes and ValueError for a wrong shape or non-finite
-    values (checked again natively before anything changes).
+    Raises TypeError for non-numeric dtypes and ValueError for a wrong shape; non-finite
+    values raise ValueError natively before anything changes.
     """
     arr = np.asarray(actions)
     if arr.dtype.kind not in "fiu":
         raise TypeError(f"actions: expected real numbers of shape {shape}, got dtype {arr.dtype}")
     if arr.shape != shape:
         raise ValueError(f"actions: expected shape {shape}, got {arr.shape}")
-    arr = np.ascontiguousarray(arr, dtype=np.float32)
-    if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"actions: element {tuple(int(i) for i in bad)} is not finite")
-    return arr
+    # Finiteness is checked natively (one pass, naming the element) before any change.
+    return np.ascontiguousarray(arr, dtype=np.float32)
 
 
 def seeds_for(seed: int | list[int | None] | None, num_envs: int) -> list[int | None]:
@@ -142,11 +139,13 @@ class UVMSVectorEnv(VectorEnv):
         return self._batch
 
     def _infos(self, rows: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
+        """Gymnasium's vector info: one (N,) array per field (columns of one copy of the
+        native info matrix) and its ``_field`` mask (one array shared by all fields)."""
+        data = rows.copy()
         infos: dict[str, Any] = {}
         for k, name in enumerate(self.info_fields):
-            col = rows[:, k].copy()
-            infos[name] = col.astype(np.bool_) if name == "diverged" else col
-            infos["_" + name] = mask.copy()
+            infos[name] = data[:, k] != 0 if name == "diverged" else data[:, k]
+            infos["_" + name] = mask
         return infos
 
     def reset(

@@ -80,6 +80,9 @@ struct Slots<'a> {
     meta: &'a mut Meta,
 }
 
+/// Batches smaller than this step on the calling thread (a pool hand-off costs more).
+const SEQUENTIAL_BELOW: usize = 8;
+
 /// The per-environment arrays (structure of arrays).
 struct Arrays {
     models: Vec<Model>,
@@ -96,6 +99,39 @@ struct Arrays {
 }
 
 impl Arrays {
+    /// Sequential mutable views, one per environment (no allocation).
+    fn views_seq(
+        &mut self,
+        n: usize,
+        nd: usize,
+        na: usize,
+        nt: usize,
+    ) -> impl Iterator<Item = EnvMut<'_>> {
+        self.models
+            .iter_mut()
+            .zip(self.pos.chunks_mut(3))
+            .zip(self.att.chunks_mut(4))
+            .zip(self.q.chunks_mut(n))
+            .zip(self.zeta.chunks_mut(nd))
+            .zip(self.prev_action.chunks_mut(na))
+            .zip(self.thrust.chunks_mut(nt))
+            .zip(self.meta.iter_mut())
+            .map(
+                |(((((((model, pos), att), q), zeta), prev_action), thrust), meta)| EnvMut {
+                    model,
+                    slots: Slots {
+                        pos,
+                        att,
+                        q,
+                        zeta,
+                        prev_action,
+                        thrust,
+                        meta,
+                    },
+                },
+            )
+    }
+
     /// Parallel mutable views, one per environment (no allocation).
     fn views(
         &mut self,
@@ -403,16 +439,47 @@ impl Batch {
                     ended,
                 },
             );
-        self.pool.install(|| {
-            envs.into_par_iter()
-                .zip(actions.par_chunks(na))
-                .zip(rows)
-                .with_min_len(4)
-                .for_each(|((mut env, act), mut row)| {
+        if workers.len() == 1 || n < SEQUENTIAL_BELOW {
+            // On the calling thread: no hand-off latency (results are identical).
+            drop(envs);
+            let mut w = workers[0].lock().unwrap_or_else(|e| e.into_inner());
+            let rows = out
+                .obs
+                .chunks_mut(od)
+                .zip(out.reward.iter_mut())
+                .zip(out.terminated.iter_mut())
+                .zip(out.truncated.iter_mut())
+                .zip(out.info.chunks_mut(NINFO))
+                .zip(out.final_obs.chunks_mut(od))
+                .zip(out.final_info.chunks_mut(NINFO))
+                .zip(out.ended.iter_mut());
+            let envs = self.arrays.views_seq(nj, nd, na, self.base.thrusters.len());
+            for ((mut env, act), row) in envs.zip(actions.chunks(na)).zip(rows) {
+                let (
+                    ((((((obs, reward), terminated), truncated), info), final_obs), final_info),
+                    ended,
+                ) = row;
+                let mut row = RowOut {
+                    obs,
+                    reward,
+                    terminated,
+                    truncated,
+                    info,
+                    final_obs,
+                    final_info,
+                    ended,
+                };
+                step_env(cfg, base, autoreset, &mut w, &mut env, act, &mut row);
+            }
+        } else {
+            let work = envs.zip(actions.par_chunks(na)).zip(rows);
+            self.pool.install(|| {
+                work.with_min_len(4).for_each(|((mut env, act), mut row)| {
                     let mut w = lock(workers);
                     step_env(cfg, base, autoreset, &mut w, &mut env, act, &mut row);
                 });
-        });
+            });
+        }
         Ok(())
     }
 }

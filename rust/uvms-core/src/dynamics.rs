@@ -19,7 +19,7 @@ use crate::error::DynamicsError;
 use crate::hydro::cylinder_drag;
 use crate::model::Model;
 use crate::spatial::{ang, cross_force, cross_motion, stack};
-use nalgebra::{Cholesky, DMatrix, Vector3, Vector6};
+use nalgebra::{Cholesky, DMatrix, SMatrix, SVector, Vector3, Vector6};
 
 /// Which forces [`rnea`] includes besides the inertial M ζ̇ term.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -192,19 +192,44 @@ pub fn crba(model: &Model, data: &mut Data) {
 }
 
 /// Solve `data.mass · x = data.rhs` in place (x into `data.rhs`) by Cholesky, without
-/// allocating.
+/// allocating. The common sizes (the presets' 6 and 9 DOFs, and small arms) use
+/// nalgebra's fixed-size factorisation; others its dynamic one.
 pub fn solve_mass(data: &mut Data) -> Result<(), DynamicsError> {
+    match data.mass.nrows() {
+        4 => solve_fixed::<4>(data),
+        5 => solve_fixed::<5>(data),
+        6 => solve_fixed::<6>(data),
+        7 => solve_fixed::<7>(data),
+        8 => solve_fixed::<8>(data),
+        9 => solve_fixed::<9>(data),
+        10 => solve_fixed::<10>(data),
+        12 => solve_fixed::<12>(data),
+        _ => solve_dynamic(data),
+    }?;
+    if data.rhs.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(DynamicsError::NonFinite)
+    }
+}
+
+fn solve_fixed<const N: usize>(data: &mut Data) -> Result<(), DynamicsError> {
+    let m = SMatrix::<f64, N, N>::from_fn(|i, j| data.mass[(i, j)]);
+    let ch = m.cholesky().ok_or(DynamicsError::NotPositiveDefinite)?;
+    let mut b = SVector::<f64, N>::from_fn(|i, _| data.rhs[i]);
+    ch.solve_mut(&mut b);
+    data.rhs.copy_from_slice(b.as_slice());
+    Ok(())
+}
+
+fn solve_dynamic(data: &mut Data) -> Result<(), DynamicsError> {
     let mut work = std::mem::replace(&mut data.chol, DMatrix::zeros(0, 0));
     work.copy_from(&data.mass);
     match Cholesky::new(work) {
         Some(ch) => {
             ch.solve_mut(&mut data.rhs);
             data.chol = ch.unpack();
-            if data.rhs.iter().all(|x| x.is_finite()) {
-                Ok(())
-            } else {
-                Err(DynamicsError::NonFinite)
-            }
+            Ok(())
         }
         None => {
             data.chol = DMatrix::zeros(data.mass.nrows(), data.mass.ncols());
