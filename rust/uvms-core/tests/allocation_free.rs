@@ -1,6 +1,7 @@
 //! The stepping path allocates nothing: a counting global allocator watches forward
 //! dynamics, RK4 / semi-implicit Euler steps and batched environment steps (1 and 2
-//! threads, with autoresets) after the scratch has been built. One test function: the
+//! threads, with autoresets) after the scratch has been built (with 2 threads only
+//! rayon's amortised job-queue blocks allocate). One test function: the
 //! counter is global, so nothing else may run concurrently in this binary.
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -73,7 +74,7 @@ fn stepping_does_not_allocate() {
         let acts = vec![0.1f32; n * b.action_dim()];
         let mut resets = 0;
         let mut measured = 0;
-        for k in 0..51 {
+        for k in 0..401 {
             let before = ALLOCS.load(Ordering::SeqCst);
             let bufs = StepBuffers {
                 obs: &mut obs,
@@ -92,9 +93,19 @@ fn stepping_does_not_allocate() {
             resets += ended.iter().filter(|e| **e).count();
         }
         assert!(resets > 0, "no autoreset was exercised");
-        assert_eq!(
-            measured, 0,
-            "{threads} threads: {measured} allocations in 50 batch steps"
-        );
+        if threads == 1 {
+            assert_eq!(
+                measured, 0,
+                "1 thread: {measured} allocations in 400 batch steps"
+            );
+        } else {
+            // Handing a step to the rayon pool pushes a job onto rayon's injector queue,
+            // which allocates one queue block per ~63 jobs (crossbeam's Injector): about one
+            // allocation per 50 steps, inside rayon. Anything of ours would be ≥ 1 per step.
+            assert!(
+                measured <= 400 / 40,
+                "{threads} threads: {measured} allocations in 400 batch steps"
+            );
+        }
     }
 }
