@@ -51,5 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", default="paper-planar")
     p.add_argument("--seconds", type=float, default=5.0)
     p.set_defaults(func=demo)
+    from uvms_gym import bench
+
+    bench.add_parser(sub)
     args = parser.parse_args(argv)
     return int(args.func(args))

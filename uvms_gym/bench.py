@@ -1,0 +1,114 @@
+"""Throughput benchmark: ``uvms-gym bench`` (or ``python -m uvms_gym bench``).
+
+Environment steps per second of ``UVMS-v0`` through the Python API for N = 1, 64, 1024,
+4096 with 1 and 2 threads, the same batch stepped from Rust alone (no Python per step),
+and Gymnasium's MuJoCo ``Reacher-v5`` and ``Hopper-v5`` (``gym.make_vec``, sync) in the
+same run on the same machine. Reported as ratios, since absolute numbers depend on the
+machine and its load. Zero actions everywhere; default task settings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from uvms_gym.vector_env import UVMSVectorEnv
+
+
+def _rate(step, n: int, seconds: float) -> float:
+    """Env steps per second of ``step()`` (which advances n envs), over ~``seconds``."""
+    for _ in range(3):
+        step()
+    calls, start = 0, time.perf_counter()
+    while True:
+        for _ in range(8):
+            step()
+        calls += 8
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            return n * calls / elapsed
+
+
+def uvms_rates(n: int, threads: int, seconds: float, **task) -> tuple[float, float]:
+    env = UVMSVectorEnv(n, num_threads=threads, **task)
+    env.reset(seed=0)
+    action = np.zeros((n, env.single_action_space.shape[0]), np.float32)
+    python = _rate(lambda: env.step(action), n, seconds)
+    steps = max(8, int(python * seconds / n))
+    rust = n * steps / env.batch.bench_native(steps)
+    return python, rust
+
+
+def mujoco_rate(env_id: str, n: int, seconds: float) -> float:
+    env = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync")
+    env.reset(seed=0)
+    action = np.zeros((n, *env.single_action_space.shape), np.float32)
+    rate = _rate(lambda: env.step(action), n, seconds)
+    env.close()
+    return rate
+
+
+def run(args: argparse.Namespace) -> int:
+    sizes = [int(s) for s in args.sizes.split(",")]
+    rows = []
+    for n in sizes:
+        for threads in (1, 2):
+            python, rust = uvms_rates(n, threads, args.seconds)
+            rows.append((n, threads, python, rust))
+            print(
+                f"UVMS-v0 N={n:5d} threads={threads}: {python:10.0f} steps/s (Rust alone {rust:10.0f})"
+            )
+    baselines = {}
+    for env_id in ("Reacher-v5", "Hopper-v5"):
+        for n in (1, 64):
+            try:
+                baselines[(env_id, n)] = mujoco_rate(env_id, n, args.seconds)
+            except Exception as exc:  # noqa: BLE001 - report and go on
+                print(f"{env_id}: not available ({exc})")
+                break
+            print(f"{env_id} N={n:3d} (sync): {baselines[(env_id, n)]:10.0f} steps/s")
+    reacher = max((v for (k, _), v in baselines.items() if k == "Reacher-v5"), default=None)
+    hopper = max((v for (k, _), v in baselines.items() if k == "Hopper-v5"), default=None)
+    lines = [
+        "# uvms-gym throughput",
+        "",
+        f"Machine: {args.machine}. Zero actions, default task (20 ms control step).",
+        "",
+        "| N | threads | Python API steps/s | Rust alone steps/s | binding overhead "
+        "| x Reacher-v5 | x Hopper-v5 |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for n, threads, python, rust in rows:
+        xr = f"{python / reacher:.1f}" if reacher else "n/a"
+        xh = f"{python / hopper:.1f}" if hopper else "n/a"
+        lines.append(
+            f"| {n} | {threads} | {python:,.0f} | {rust:,.0f} | {1 - python / rust:.1%} "
+            f"| {xr} | {xh} |"
+        )
+    lines += ["", "| baseline (gym.make_vec, sync) | N | steps/s |", "|---|---:|---:|"]
+    for (env_id, n), v in baselines.items():
+        lines.append(f"| {env_id} | {n} | {v:,.0f} |")
+    by = {(n, t): (p, r) for n, t, p, r in rows}
+    lines += ["", "Thread scaling (Python API, 2 threads / 1 thread):", ""]
+    for n in sizes:
+        if (n, 1) in by and (n, 2) in by:
+            lines.append(f"- N = {n}: {by[(n, 2)][0] / by[(n, 1)][0]:.2f}x")
+    text = "\n".join(lines) + "\n"
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print("\n" + text + f"\nwritten to {out}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("bench", help="throughput vs MuJoCo Reacher-v5/Hopper-v5")
+    p.add_argument("--sizes", default="1,64,1024,4096", help="comma-separated batch sizes")
+    p.add_argument("--seconds", type=float, default=1.0, help="measuring time per case")
+    p.add_argument("--out", default="out/bench.md")
+    p.add_argument("--machine", default="this machine")
+    p.set_defaults(func=run)
