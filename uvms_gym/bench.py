@@ -59,9 +59,8 @@ def run(args: argparse.Namespace) -> int:
         for threads in (1, 2):
             python, rust = uvms_rates(n, threads, args.seconds)
             rows.append((n, threads, python, rust))
-            print(
-                f"UVMS-v0 N={n:5d} threads={threads}: {python:10.0f} steps/s (Rust alone {rust:10.0f})"
-            )
+            label = f"UVMS-v0 N={n:5d} threads={threads}"
+            print(f"{label}: {python:10.0f} steps/s (Rust alone {rust:10.0f})")
     baselines = {}
     for env_id in ("Reacher-v5", "Hopper-v5"):
         for n in (1, 64):
