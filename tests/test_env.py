@@ -24,7 +24,7 @@ def actions_for(space: gym.spaces.Box, steps: int, seed: int = 0) -> list[np.nda
     return [rng.uniform(-0.4, 0.4, space.shape).astype(np.float32) for _ in range(steps)]
 
 
-@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+@pytest.mark.parametrize("render_mode", [None, "rgb_array", "human"])
 @pytest.mark.parametrize("env_id", ["UVMS-v0", "UVMS6DOF-v0"])
 def test_gymnasium_env_checker(env_id, render_mode):
     env = gym.make(env_id, render_mode=render_mode)
