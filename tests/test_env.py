@@ -191,8 +191,12 @@ def test_reward_terms_recomputed_from_the_state(env_id):
         layout = {name: (at, n) for name, at, n in env.obs_layout}
         at, n = layout["q"]
         np.testing.assert_allclose(obs[at : at + n], q, rtol=1e-6, atol=1e-6)
+        # The observed CG-CB offset is the nominal model's: the payload is not observed.
+        cg0, cb0 = base.centers(eta, q)
         at, n = layout["rcg_minus_rcb"]
-        np.testing.assert_allclose(obs[at : at + n], cg - cb, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(obs[at : at + n], cg0 - cb0, rtol=1e-5, atol=1e-6)
+        if ep["payload_mass"] > 0.5:
+            assert np.abs((cg - cb) - (cg0 - cb0)).max() > 1e-3
         if terminated or truncated:
             break
 
@@ -279,8 +283,10 @@ def test_rgb_render_and_video(tmp_path):
     env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (480, 480, 3) and frame.dtype == np.uint8
-    colours = {tuple(c) for c in frame.reshape(-1, 3)[::7]}
-    assert len(colours) > 20  # hull, arm, path, thrust arrows drawn over the gradient
+    from uvms_gym.render import ARM, HULL, PATH, TIP
+
+    for colour in (HULL, ARM, TIP, PATH):  # each element is drawn over the background
+        assert np.any(np.all(frame == np.array(colour, np.uint8), axis=-1)), colour
     path = record_episode(env, tmp_path / "episode.gif")
     assert path.stat().st_size > 1000
     venv = UVMSVectorEnv(2, render_mode="rgb_array")
@@ -325,3 +331,49 @@ def test_ppo_runs_on_the_adapter():
     model.learn(total_timesteps=2048)
     assert model.num_timesteps >= 2048
     assert len(model.ep_info_buffer) > 0  # VecMonitor saw finished episodes
+
+
+def test_speed_limit_ends_the_episode_without_a_divergence_flag():
+    env = UVMSVectorEnv(3, max_speed=0.5)
+    env.reset(seed=0)
+    a = np.zeros((3, 7), np.float32)
+    a[0, 4:] = 1.0  # full joint torque in env 0 only
+    for _ in range(10):
+        obs, reward, terminated, truncated, info = env.step(a)
+        if terminated[0]:
+            break
+    assert terminated[0] and info["speed_exceeded"][0] and not info["diverged"][0]
+    assert not terminated[1:].any()
+    assert env.single_observation_space.contains(obs[0])
+
+
+def test_buffer_misuse_raises_value_error():
+    env = UVMSVectorEnv(2)
+    env.reset(seed=0)
+    b = env.batch
+    obs = np.zeros((2, 29), np.float32)
+    info = np.zeros((2, len(env.info_fields)))
+    flags = np.zeros(2, np.bool_)
+    args = [
+        np.zeros((2, 7), np.float32),
+        obs,
+        np.zeros(2),
+        flags,
+        flags,
+        info,
+        obs.copy(),
+        info.copy(),
+        np.zeros(2, np.bool_),
+    ]
+    with pytest.raises(ValueError, match="truncated: expected a writable buffer"):
+        b.step(*args)
+    ro = np.zeros((2, 29), np.float32)
+    ro.flags.writeable = False
+    with pytest.raises(ValueError, match="obs: expected a writable buffer"):
+        b.reset(ro, info)
+    with pytest.raises(ValueError, match="seed: expected an integer"):
+        env.reset(seed=2**64 - 1)
+    with pytest.raises(ValueError, match="num_threads: expected an integer >= 0"):
+        UVMSVectorEnv(2, num_threads=-1)
+    with pytest.raises(TypeError, match="substeps: expected an integer >= 1"):
+        UVMSVectorEnv(2, substeps=True)

@@ -183,3 +183,65 @@ def test_bad_toml_names_file_and_key(tmp_path):
         Model.from_toml(bad)
     with pytest.raises(ValueError, match="cannot read file"):
         Model.from_toml(tmp_path / "missing.toml")
+
+
+def test_planar_pitch_past_ninety_degrees_keeps_its_value():
+    """A planar pitch beyond +-90 deg must not fold back (ZYX would give roll = yaw = pi)."""
+    m = Model.preset("paper-planar")
+    eta, _, _ = m.step([0.0, 0.0, 1.55], Q0, [0, 0, 2.0, 0, 0, 0], np.zeros(6), 0.04)
+    assert eta[2] > 1.6
+    eta6, _, _ = m.step(
+        np.array([0, 0, 0, 0, 1.55, 0.0]), Q0, [0, 0, 2.0, 0, 0, 0], np.zeros(6), 0.04
+    )
+    assert eta6[4] == pytest.approx(eta[2]) and eta6[3] == 0.0 and eta6[5] == 0.0
+
+
+def test_fixed_rotation_must_be_zero_in_a_full_planar_eta():
+    m = Model.preset("paper-planar")
+    with pytest.raises(
+        ValueError, match=r"eta: element 3 \(phi\) is 0.1 but that rotation is not free"
+    ):
+        m.mass_matrix([0, 0, 0, 0.1, 0, 0], Q0)
+
+
+def test_fixed_base_model_with_thrusters_loads():
+    text = Model.preset("paper-planar").to_toml()
+    fixed = Model.from_toml_str(
+        text.replace('free_dofs = ["surge", "heave", "pitch"]', "free_dofs = []")
+    )
+    assert fixed.ndof == 3
+    assert fixed.allocate(np.zeros(0)).shape == (4,)
+
+
+def test_overflowing_results_raise():
+    m = Model.preset("paper-planar")
+    with pytest.raises(ValueError, match="bias_forces: the result is not finite"):
+        m.bias_forces(np.zeros(3), Q0, np.full(6, 1e200))
+    with pytest.raises(ValueError, match="substeps: expected an integer >= 1, got -1"):
+        m.step(np.zeros(3), Q0, np.zeros(6), np.zeros(6), 0.02, substeps=-1)
+
+
+def test_energy_drift_at_the_env_defaults():
+    """Damping, drag and thrust off, 10 s at the env's default 20 ms step with 2 RK4
+    substeps: drift below 1e-4 of the largest kinetic energy reached (the potential's zero
+    is arbitrary, so the exchanged kinetic energy is the scale), with and without the
+    10 kg payload."""
+    import re
+
+    text = Model.preset("paper-planar").to_toml()
+    text = re.sub(
+        r"(linear|quadratic)_damping = \[.*?\]",
+        r"\1_damping = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+        text,
+    )
+    text = re.sub(r"(drag|skin_friction)_coefficient = [0-9.]+", r"\1_coefficient = 0.0", text)
+    for payload in (0.0, 10.0):
+        m = Model.from_toml_str(text).with_payload(payload, payload / 5000.0)
+        eta, q, zeta = np.zeros(3), Q0.copy(), np.zeros(6)
+        e0 = sum(m.energy(eta, q, zeta))
+        drift, peak = 0.0, 0.0
+        for _ in range(500):
+            eta, q, zeta = m.step(eta, q, zeta, np.zeros(6), 0.02, substeps=2)
+            kinetic, potential = m.energy(eta, q, zeta)
+            drift, peak = max(drift, abs(kinetic + potential - e0)), max(peak, kinetic)
+        assert drift < 1e-4 * peak, (payload, drift, peak)

@@ -10,7 +10,7 @@ import numpy as np
 
 from uvms_gym import _core
 from uvms_gym._core import Model
-from uvms_gym.vector_env import DEFAULT_FPS, as_actions, resolve_model
+from uvms_gym.vector_env import DEFAULT_FPS, FLAG_FIELDS, MAX_SEED, as_actions, resolve_model
 
 
 class UVMSEnv(gym.Env):
@@ -33,7 +33,7 @@ class UVMSEnv(gym.Env):
         self._batch = _core.Batch(self.model, 1, num_threads, "next_step", **task)
         self.render_mode = render_mode
         self.metadata = dict(self.metadata)
-        self.metadata["render_fps"] = round(1.0 / self._batch.control_dt)
+        self.metadata["render_fps"] = 1.0 / self._batch.control_dt
         od, na = self._batch.obs_dim, self._batch.action_dim
         self.observation_space = gym.spaces.Box(*self._batch.obs_bounds, (od,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (na,), np.float32)
@@ -56,15 +56,17 @@ class UVMSEnv(gym.Env):
     def _info_dict(self) -> dict[str, Any]:
         row = self._info[0]
         return {
-            name: (bool(row[k]) if name == "diverged" else float(row[k]))
+            name: (bool(row[k]) if name in FLAG_FIELDS else float(row[k]))
             for k, name in enumerate(self.info_fields)
         }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None and (
-            not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0
+            not isinstance(seed, (int, np.integer))
+            or isinstance(seed, bool)
+            or not 0 <= seed <= MAX_SEED
         ):
-            raise ValueError(f"seed: expected a non-negative integer or None, got {seed!r}")
+            raise ValueError(f"seed: expected an integer in [0, 2**64) or None, got {seed!r}")
         fresh = self._np_random is None
         super().reset(seed=seed)
         if options:
@@ -72,6 +74,8 @@ class UVMSEnv(gym.Env):
         if seed is None and fresh:
             seed = int(self.np_random.integers(0, 2**63 - 1))
         self._batch.reset(self._obs, self._info, [None if seed is None else int(seed)])
+        if self.render_mode == "human":
+            self.render()
         return self._obs[0].copy(), self._info_dict()
 
     def step(self, action: Any):
@@ -87,6 +91,8 @@ class UVMSEnv(gym.Env):
             self._final_info,
             self._ended,
         )
+        if self.render_mode == "human":
+            self.render()
         return (
             self._obs[0].copy(),
             float(self._reward[0]),

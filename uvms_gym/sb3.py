@@ -59,6 +59,8 @@ class UVMSVecEnv(VecEnv):
             copy=False,
             **task,
         )
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
         unknown = [k for k in info_keys if k not in self.venv.info_fields]
         if unknown:
             raise ValueError(

@@ -7,6 +7,7 @@ Observation, action and reward are documented in ``docs/env.md``.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -19,12 +20,18 @@ from uvms_gym._core import Model
 
 #: Control steps per second of simulated time at the default 20 ms period.
 DEFAULT_FPS = 50
+#: Info fields that are flags (reported as bool arrays).
+FLAG_FIELDS = ("diverged", "speed_exceeded")
+#: Largest seed: environment i of a batch is seeded with seed + i, a u64.
+MAX_SEED = 2**64 - 1
 
 
-def resolve_model(model: str | Model) -> Model:
+def resolve_model(model: str | os.PathLike | Model) -> Model:
     """A preset name, a path to a TOML model file, or a ``Model``."""
     if isinstance(model, Model):
         return model
+    if isinstance(model, os.PathLike):
+        return Model.from_toml(model)
     if not isinstance(model, str):
         raise TypeError(f"model: expected a preset name, a TOML path or a Model, got {model!r}")
     if model.endswith(".toml"):
@@ -47,13 +54,17 @@ def as_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
+def _is_int(x: Any) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+
 def seeds_for(seed: int | list[int | None] | None, num_envs: int) -> list[int | None]:
     """Gymnasium's convention: int -> [seed + i]; list -> one per env; None -> keep streams."""
     if seed is None:
         return [None] * num_envs
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-        if seed < 0:
-            raise ValueError(f"seed: expected a non-negative integer, got {seed}")
+    if _is_int(seed):
+        if seed < 0 or seed + num_envs - 1 > MAX_SEED:
+            raise ValueError(f"seed: expected an integer in [0, 2**64 - num_envs], got {seed}")
         return [int(seed) + i for i in range(num_envs)]
     if isinstance(seed, (list, tuple)):
         if len(seed) != num_envs:
@@ -62,10 +73,12 @@ def seeds_for(seed: int | list[int | None] | None, num_envs: int) -> list[int | 
         for s in seed:
             if s is None:
                 out.append(None)
-            elif isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 0:
+            elif (
+                isinstance(s, (int, np.integer)) and not isinstance(s, bool) and 0 <= s <= MAX_SEED
+            ):
                 out.append(int(s))
             else:
-                raise ValueError(f"seed: expected non-negative integers or None, got {s!r}")
+                raise ValueError(f"seed: expected integers in [0, 2**64) or None, got {s!r}")
         return out
     raise TypeError(f"seed: expected an int, a list of ints or None, got {type(seed).__name__}")
 
@@ -104,7 +117,11 @@ class UVMSVectorEnv(VectorEnv):
             raise ValueError(
                 f"render_mode: expected None, 'rgb_array' or 'human', got {render_mode!r}"
             )
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        if (
+            not isinstance(num_envs, (int, np.integer))
+            or isinstance(num_envs, bool)
+            or num_envs < 1
+        ):
             raise ValueError(f"num_envs: expected an integer >= 1, got {num_envs!r}")
         self.model = resolve_model(model)
         autoreset = "next_step" if mode == AutoresetMode.NEXT_STEP else "same_step"
@@ -114,7 +131,7 @@ class UVMSVectorEnv(VectorEnv):
         self.copy = copy
         self.metadata = dict(self.metadata)
         self.metadata["autoreset_mode"] = mode
-        self.metadata["render_fps"] = round(1.0 / self._batch.control_dt)
+        self.metadata["render_fps"] = 1.0 / self._batch.control_dt
         n, od, na = self.num_envs, self._batch.obs_dim, self._batch.action_dim
         self.single_observation_space = gym.spaces.Box(*self._batch.obs_bounds, (od,), np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (na,), np.float32)
@@ -144,7 +161,7 @@ class UVMSVectorEnv(VectorEnv):
         data = rows.copy()
         infos: dict[str, Any] = {}
         for k, name in enumerate(self.info_fields):
-            infos[name] = data[:, k] != 0 if name == "diverged" else data[:, k]
+            infos[name] = data[:, k] != 0 if name in FLAG_FIELDS else data[:, k]
             infos["_" + name] = mask
         return infos
 
@@ -174,6 +191,8 @@ class UVMSVectorEnv(VectorEnv):
         self._batch.reset(self._obs, self._info, seeds, mask)
         shown = np.ones(self.num_envs, np.bool_) if mask is None else mask
         obs = self._obs.copy() if self.copy else self._obs
+        if self.render_mode == "human":
+            self.render()
         return obs, self._infos(self._info, shown)
 
     def step(self, actions: Any):
@@ -198,6 +217,8 @@ class UVMSVectorEnv(VectorEnv):
             infos["_final_obs"] = self._ended.copy()
             infos["final_info"] = self._infos(self._final_info, self._ended)
             infos["_final_info"] = self._ended.copy()
+        if self.render_mode == "human":
+            self.render()
         if self.copy:
             return (
                 self._obs.copy(),
@@ -216,11 +237,10 @@ class UVMSVectorEnv(VectorEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.model)
-        frames = tuple(self._renderer.draw(self._batch, i) for i in range(self.num_envs))
         if self.render_mode == "human":
-            self._renderer.show(frames[0], self.metadata["render_fps"])
+            self._renderer.show(self._renderer.draw(self._batch, 0), self.metadata["render_fps"])
             return None
-        return frames
+        return tuple(self._renderer.draw(self._batch, i) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any):
         if self._renderer is not None:

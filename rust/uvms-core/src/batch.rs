@@ -41,6 +41,17 @@ struct Meta {
     payload: f64,
 }
 
+/// Read-only context of a step, shared by every environment.
+struct Shared<'a> {
+    cfg: &'a TaskConfig,
+    /// The nominal model (no random payload or variation).
+    base: &'a Model,
+    autoreset: Autoreset,
+    /// Observation bounds: every emitted observation is clipped into them.
+    obs_low: &'a [f32],
+    obs_high: &'a [f32],
+}
+
 /// Per-thread scratch: stepping allocates nothing.
 struct Worker {
     stepper: Stepper,
@@ -208,6 +219,8 @@ pub struct Batch {
     pool: rayon::ThreadPool,
     obs_dim: usize,
     action_dim: usize,
+    obs_low: Vec<f32>,
+    obs_high: Vec<f32>,
 }
 
 impl Batch {
@@ -250,6 +263,7 @@ impl Batch {
         let obs_dim = task::obs_layout(&model, action_dim)
             .last()
             .map_or(0, |(_, at, len)| at + len);
+        let (obs_low, obs_high) = task::obs_bounds(&model, &cfg, action_dim);
         let meta = Meta {
             time: 0.0,
             steps: 0,
@@ -287,6 +301,8 @@ impl Batch {
             pool,
             obs_dim,
             action_dim,
+            obs_low,
+            obs_high,
         })
     }
 
@@ -332,6 +348,11 @@ impl Batch {
         &self.arrays.thrust[k * i..k * (i + 1)]
     }
 
+    /// The random payload mass (kg) of environment `i`'s episode.
+    pub fn env_payload(&self, i: usize) -> f64 {
+        self.arrays.meta[i].payload
+    }
+
     /// The per-environment model of `i` (with its payload and variation).
     pub fn env_model(&self, i: usize) -> &Model {
         &self.arrays.models[i]
@@ -356,7 +377,13 @@ impl Batch {
         if obs.len() != n * self.obs_dim || info.len() != n * NINFO {
             return Err("reset buffers have the wrong size".into());
         }
-        let (cfg, base) = (&self.cfg, &self.base);
+        let sh = Shared {
+            cfg: &self.cfg,
+            base: &self.base,
+            autoreset: self.autoreset,
+            obs_low: &self.obs_low,
+            obs_high: &self.obs_high,
+        };
         let workers = &self.workers;
         let od = self.obs_dim;
         let (n, nd, na) = (self.base.njoints(), self.base.ndof(), self.action_dim);
@@ -374,8 +401,8 @@ impl Batch {
                         env.slots.meta.rng = Pcg64Mcg::seed_from_u64(*s);
                     }
                     let mut w = lock(workers);
-                    reset_env(cfg, base, &mut w, &mut env);
-                    observe(cfg, &mut w, &mut env, obs, info, 0.0, false);
+                    reset_env(sh.cfg, sh.base, &mut w, &mut env);
+                    observe(&sh, &mut w, &mut env, obs, info, 0.0, Flags::default());
                 });
         });
         Ok(())
@@ -412,7 +439,13 @@ impl Batch {
         {
             return Err("step buffers have the wrong size".into());
         }
-        let (cfg, base, autoreset) = (&self.cfg, &self.base, self.autoreset);
+        let sh = Shared {
+            cfg: &self.cfg,
+            base: &self.base,
+            autoreset: self.autoreset,
+            obs_low: &self.obs_low,
+            obs_high: &self.obs_high,
+        };
         let workers = &self.workers;
         let (nj, nd) = (self.base.njoints(), self.base.ndof());
         let envs = self.arrays.views(nj, nd, na, self.base.thrusters.len());
@@ -469,14 +502,14 @@ impl Batch {
                     final_info,
                     ended,
                 };
-                step_env(cfg, base, autoreset, &mut w, &mut env, act, &mut row);
+                step_env(&sh, &mut w, &mut env, act, &mut row);
             }
         } else {
             let work = envs.zip(actions.par_chunks(na)).zip(rows);
             self.pool.install(|| {
                 work.with_min_len(4).for_each(|((mut env, act), mut row)| {
                     let mut w = lock(workers);
-                    step_env(cfg, base, autoreset, &mut w, &mut env, act, &mut row);
+                    step_env(&sh, &mut w, &mut env, act, &mut row);
                 });
             });
         }
@@ -587,18 +620,17 @@ fn scale_action(model: &Model, act: &[f32], thrust: &mut [f64], tau_m: &mut [f64
 }
 
 fn step_env(
-    cfg: &TaskConfig,
-    base: &Model,
-    autoreset: Autoreset,
+    sh: &Shared<'_>,
     w: &mut Worker,
     env: &mut EnvMut<'_>,
     act: &[f32],
     row: &mut RowOut<'_>,
 ) {
+    let cfg = sh.cfg;
     *row.ended = false;
     if env.slots.meta.needs_reset {
-        reset_env(cfg, base, w, env);
-        observe(cfg, w, env, row.obs, row.info, 0.0, false);
+        reset_env(cfg, sh.base, w, env);
+        observe(sh, w, env, row.obs, row.info, 0.0, Flags::default());
         *row.reward = 0.0;
         *row.terminated = false;
         *row.truncated = false;
@@ -618,7 +650,7 @@ fn step_env(
         *p = (*a as f64).clamp(-1.0, 1.0);
     }
     w.backup.copy_from(&w.state);
-    let ok = w
+    let integrated = w
         .stepper
         .advance(
             model,
@@ -628,9 +660,14 @@ fn step_env(
             cfg.substeps,
             Integrator::Rk4,
         )
-        .is_ok()
-        && w.state.zeta.iter().all(|z| z.abs() <= cfg.max_speed);
-    if !ok {
+        .is_ok();
+    // A numerical failure keeps the last finite state; a speed beyond the limit is real
+    // motion: the state is kept and the episode ends.
+    let flags = Flags {
+        diverged: !integrated,
+        speed_exceeded: integrated && w.state.zeta.iter().any(|z| z.abs() > cfg.max_speed),
+    };
+    if flags.diverged {
         w.state.copy_from(&w.backup);
     }
     store(w, &mut env.slots);
@@ -642,42 +679,53 @@ fn step_env(
     let joint_power: f64 = w.tau[nf..].iter().zip(qd).map(|(t, v)| (t * v).abs()).sum();
     let energy =
         cfg.control_dt * (model.thrusters.ideal_power(&w.thrust, model.env.rho) + joint_power);
-    let reward = observe(cfg, w, env, row.obs, row.info, energy, !ok);
+    let reward = observe(sh, w, env, row.obs, row.info, energy, flags);
     *row.reward = reward;
     let tip_error = row.info[0];
     let joints_out = env
         .slots
         .q
         .iter()
-        .zip(base.joints.iter())
+        .zip(sh.base.joints.iter())
         .any(|(q, j)| *q < j.lower || *q > j.upper);
-    *row.terminated = !ok || tip_error > cfg.max_tip_error || joints_out;
+    *row.terminated =
+        flags.diverged || flags.speed_exceeded || tip_error > cfg.max_tip_error || joints_out;
     *row.truncated = !*row.terminated && env.slots.meta.steps >= cfg.max_steps();
     if *row.terminated || *row.truncated {
-        match autoreset {
+        match sh.autoreset {
             Autoreset::NextStep => env.slots.meta.needs_reset = true,
             Autoreset::SameStep => {
                 row.final_obs.copy_from_slice(row.obs);
                 row.final_info.copy_from_slice(row.info);
                 *row.ended = true;
-                reset_env(cfg, base, w, env);
-                observe(cfg, w, env, row.obs, row.info, 0.0, false);
+                reset_env(cfg, sh.base, w, env);
+                observe(sh, w, env, row.obs, row.info, 0.0, Flags::default());
             }
         }
     }
 }
 
+/// Why a step may end an episode besides the task's own conditions.
+#[derive(Clone, Copy, Debug, Default)]
+struct Flags {
+    /// The integration failed or went non-finite (the last finite state is kept).
+    diverged: bool,
+    /// A velocity beyond `max_speed`.
+    speed_exceeded: bool,
+}
+
 /// Write the observation and info row of the environment's current state; return the
 /// reward (with this step's actuator `energy`, J).
 fn observe(
-    cfg: &TaskConfig,
+    sh: &Shared<'_>,
     w: &mut Worker,
     env: &mut EnvMut<'_>,
     obs: &mut [f32],
     info: &mut [f64],
     energy: f64,
-    diverged: bool,
+    flags: Flags,
 ) -> f64 {
+    let (cfg, nominal) = (sh.cfg, sh.base);
     load(w, &env.slots);
     let model: &Model = &*env.model;
     let data = &mut w.stepper.data;
@@ -690,7 +738,11 @@ fn observe(
     let er = task::rotation_error(&target.pose.rot, &tip.rot);
     let (cg, cb) = kinematics::centers(model, data);
     let d = cg - cb;
-    let eta = s.eta();
+    // The observed CG–CB offset is the nominal model's (the payload is not observed);
+    // the reward's J_p1 is the true one.
+    let (cg0, cb0) = kinematics::centers(nominal, data);
+    let d_obs = cg0 - cb0;
+    let eta = s.eta_for(model);
     let (jp1, jp2, jp3) = task::index_terms(model, &d, s.q.as_slice(), eta[3], eta[4]);
     let track = ep.norm_squared() + (cfg.orientation_scale * er.norm()).powi(2);
     let terms = [
@@ -710,7 +762,7 @@ fn observe(
         } else {
             0.0
         };
-        obs[at] = (x + noise) as f32;
+        obs[at] = ((x + noise) as f32).clamp(sh.obs_low[at], sh.obs_high[at]);
         at += 1;
     };
     let rng = &mut env.slots.meta.rng;
@@ -735,7 +787,7 @@ fn observe(
     let phase = (env.slots.meta.time / env.slots.meta.line.duration).clamp(0.0, 1.0);
     put(phase, false, rng);
     for k in 0..3 {
-        put(d[k], false, rng);
+        put(d_obs[k], false, rng);
     }
     for a in env.slots.prev_action.iter() {
         put(*a, false, rng);
@@ -755,7 +807,8 @@ fn observe(
         jp3,
         env.slots.meta.payload,
         env.slots.meta.time,
-        if diverged { 1.0 } else { 0.0 },
+        if flags.diverged { 1.0 } else { 0.0 },
+        if flags.speed_exceeded { 1.0 } else { 0.0 },
     ];
     info.copy_from_slice(&values);
     terms.iter().sum()

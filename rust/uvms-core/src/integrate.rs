@@ -44,10 +44,25 @@ impl State {
         }
     }
 
-    /// η = [x, y, z, φ, θ, ψ] (m, rad).
+    /// η = [x, y, z, φ, θ, ψ] (m, rad), ZYX Euler angles (θ ∈ [−π/2, π/2]).
     pub fn eta(&self) -> [f64; 6] {
         let (r, p, y) = self.attitude.euler_angles();
         [self.position.x, self.position.y, self.position.z, r, p, y]
+    }
+
+    /// η as `model` reports it: ZYX Euler angles, except when pitch is the only free
+    /// rotation (the paper's planar model), where θ = atan2(R₀₂, R₀₀) ∈ (−π, π] and
+    /// φ = ψ = 0 (ZYX would fold a pitch past ±90° into roll = yaw = π).
+    pub fn eta_for(&self, model: &Model) -> [f64; 6] {
+        let f = &model.free_vehicle;
+        if f.contains(&4) && !f.contains(&3) && !f.contains(&5) {
+            let r = self.attitude.to_rotation_matrix();
+            let m = r.matrix();
+            let p = self.position;
+            [p.x, p.y, p.z, 0.0, m[(0, 2)].atan2(m[(0, 0)]), 0.0]
+        } else {
+            self.eta()
+        }
     }
 
     /// Copy `other` into `self` without allocating (same model sizes).

@@ -303,6 +303,15 @@ impl Model {
             }
         }
         free_vehicle.sort_unstable();
+        if let Some(h) = v.hull_size {
+            finite("vehicle.hull_size", &h)?;
+            if h.iter().any(|x| *x <= 0.0) {
+                return Err(ModelError::new(
+                    "vehicle.hull_size",
+                    format!("must be [length, width, height] > 0, got {h:?}"),
+                ));
+            }
+        }
 
         let mut bodies = vec![Body {
             mass: v.mass,

@@ -333,7 +333,7 @@ pub fn index_terms(
 }
 
 /// Named columns of the per-step info matrix (one row per environment).
-pub const INFO_FIELDS: [&str; 14] = [
+pub const INFO_FIELDS: [&str; 15] = [
     "tip_error",
     "orientation_error",
     "reward_track",
@@ -348,6 +348,7 @@ pub const INFO_FIELDS: [&str; 14] = [
     "payload_mass",
     "time",
     "diverged",
+    "speed_exceeded",
 ];
 
 /// Observation layout for a model: (name, start, length) of each block, documented in
@@ -375,11 +376,10 @@ pub fn obs_layout(model: &Model, action_dim: usize) -> Vec<(&'static str, usize,
     out
 }
 
-/// Bounds (low, high) of every observation entry, by block (see [`obs_layout`]). They hold
-/// for every observation the task emits: speeds beyond `max_speed` end the episode as a
-/// divergence with the last finite state, joints leave their limits by at most one step
-/// at `max_speed`, and 10 σ of noise is allowed for. Positions (no physical bound) get
-/// ±1000 m.
+/// Bounds (low, high) of every observation entry, by block (see [`obs_layout`]); every
+/// observation is clipped into them. They are set so that clipping is rare: speeds beyond
+/// `max_speed` end the episode, joints leave their limits by about one step at
+/// `max_speed`, and 10 σ of noise is allowed for. Positions (no physical bound) get ±1000 m.
 pub fn obs_bounds(model: &Model, cfg: &TaskConfig, action_dim: usize) -> (Vec<f32>, Vec<f32>) {
     let pi = std::f64::consts::PI;
     let noise = 10.0 * cfg.obs_noise;

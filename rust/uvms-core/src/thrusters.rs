@@ -47,7 +47,7 @@ impl Thrusters {
             }
         }
         let config_free = DMatrix::from_fn(free.len(), k, |i, j| config[(free[i], j)]);
-        let allocation = if k == 0 {
+        let allocation = if k == 0 || free.is_empty() {
             DMatrix::zeros(0, free.len())
         } else {
             let svd = config_free.clone().svd(true, true);

@@ -67,7 +67,16 @@ fn action(i: usize, k: usize, na: usize) -> Vec<f32> {
 }
 
 fn run(n: usize, threads: usize, steps: usize) -> Vec<Vec<f32>> {
-    let mut b = batch(n, threads, TaskConfig::default());
+    // Short episodes (autoresets inside the run), noise and randomisation: every source of
+    // randomness in play.
+    let cfg = TaskConfig {
+        episode_seconds: 0.3,
+        obs_noise: 0.01,
+        randomize_hydrodynamics: true,
+        max_current: 0.3,
+        ..TaskConfig::default()
+    };
+    let mut b = batch(n, threads, cfg);
     let mut bufs = Bufs::new(&b);
     let seeds: Vec<Option<u64>> = (0..n).map(|i| Some(100 + i as u64)).collect();
     b.reset(&seeds, None, &mut bufs.obs, &mut bufs.info)
@@ -88,7 +97,8 @@ fn run(n: usize, threads: usize, steps: usize) -> Vec<Vec<f32>> {
 #[test]
 fn trajectories_do_not_depend_on_batch_size_or_threads() {
     let reference = run(3, 1, 60);
-    for (n, threads) in [(3, 2), (7, 2), (7, 1)] {
+    // 64 and 100 envs with 2 threads use the rayon pool; 3 and 7 the calling thread.
+    for (n, threads) in [(64, 2), (100, 2), (7, 2), (64, 1)] {
         let t = run(n, threads, 60);
         for i in 0..3 {
             // Env i's actions depend on i only, seeds are 100 + i: identical bits.

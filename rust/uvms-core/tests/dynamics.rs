@@ -496,3 +496,122 @@ fn invalid_models_are_rejected_with_the_key() {
     .unwrap_err();
     assert!(err.message.contains("unknown field"), "{err}");
 }
+
+/// Galilean invariance: a uniform current v_c is the same as still water seen from a frame
+/// moving with −v_c. Starting with ν = ν_r + [Rᵀv_c; 0] in the current, the motion is the
+/// still-water motion from ν_r, translated by v_c t, with ν(t) = ν_r(t) + [R(t)ᵀv_c; 0].
+#[test]
+fn uniform_current_is_galilean_invariant() {
+    for (name, vc) in [
+        ("paper-planar", [0.4, 0.0, -0.3]),
+        ("paper-6dof", [0.4, -0.25, 0.2]),
+    ] {
+        let still = Model::preset(name).unwrap();
+        let mut spec = still.spec.clone();
+        spec.environment.current = vc;
+        let moving = Model::from_spec(spec).unwrap();
+        let vc = Vector3::from(vc);
+        let mut rng = Rng(11);
+        let s0 = random_state(&still, &mut rng);
+        let relative = |s: &State, t: f64| {
+            // ν − [Rᵀ v_c; 0] on the free DOFs, position − v_c t.
+            let mut full = vec![0.0; 6 + still.njoints()];
+            dynamics::expand(&still, s.zeta.as_slice(), &mut full);
+            let vb = s.attitude.inverse() * vc;
+            for k in 0..3 {
+                full[k] -= vb[k];
+            }
+            let z: Vec<f64> = (0..still.ndof())
+                .map(|k| full[still.full_index(k)])
+                .collect();
+            (s.position - vc * t, z)
+        };
+        // The moving-water start: ν_r + [Rᵀ v_c; 0] must stay in the free subspace.
+        let vb = s0.attitude.inverse() * vc;
+        let mut sm = s0.clone();
+        for (k, &i) in still.free_vehicle.iter().enumerate() {
+            if i < 3 {
+                sm.zeta[k] += vb[i];
+            }
+        }
+        let tau: Vec<f64> = rng.vec(still.ndof(), 30.0);
+        // Exactly, at the start: ν̇ = ν̇_r + d/dt[Rᵀ v_c; 0] = ν̇_r − [ω × Rᵀ v_c; 0].
+        let (mut da, mut db) = (Data::new(&still), Data::new(&moving));
+        configure(&still, &mut da, &s0);
+        configure(&moving, &mut db, &sm);
+        let (mut acc_a, mut acc_b) = (vec![0.0; still.ndof()], vec![0.0; still.ndof()]);
+        dynamics::forward(&still, &mut da, s0.zeta.as_slice(), &tau, &mut acc_a).unwrap();
+        dynamics::forward(&moving, &mut db, sm.zeta.as_slice(), &tau, &mut acc_b).unwrap();
+        let mut full = vec![0.0; 6 + still.njoints()];
+        dynamics::expand(&still, s0.zeta.as_slice(), &mut full);
+        let w = Vector3::new(full[3], full[4], full[5]);
+        let frame = w.cross(&vb);
+        for k in 0..still.ndof() {
+            let i = still.full_index(k);
+            let expected = acc_a[k] - if i < 3 { frame[i] } else { 0.0 };
+            assert!(
+                (acc_b[k] - expected).abs() < 1e-10,
+                "{name}: ζ̇[{k}] {} vs {expected}",
+                acc_b[k]
+            );
+        }
+        // Along a trajectory, to the integrator's accuracy (RK4 at 5 ms over 1 s).
+        let (mut a, mut b) = (s0.clone(), sm);
+        let (mut sa, mut sb) = (Stepper::new(&still), Stepper::new(&moving));
+        for k in 1..=200 {
+            sa.step(&still, &mut a, &tau, 0.005, Integrator::Rk4)
+                .unwrap();
+            sb.step(&moving, &mut b, &tau, 0.005, Integrator::Rk4)
+                .unwrap();
+            let (pb, zb) = relative(&b, 0.005 * k as f64);
+            assert!((pb - a.position).norm() < 1e-7, "{name}: position");
+            assert!((b.q.clone() - &a.q).norm() < 1e-7, "{name}: joints");
+            let dz: f64 = zb
+                .iter()
+                .zip(a.zeta.iter())
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            assert!(dz < 1e-6, "{name}: velocity differs by {dz}");
+        }
+    }
+}
+
+/// Gravity acts at the CG and buoyancy at the CB: a fixed-base link with CG and CB at
+/// different distances s_G, s_B along it feels G = g sin q (m s_G − ρ V s_B).
+#[test]
+fn restoring_torque_with_separate_centres() {
+    let toml = single_link(0.0, &[]).to_toml();
+    let toml = toml
+        .replace(
+            "center_of_mass = [0.0, 0.0, 0.4]",
+            "center_of_mass = [0.0, 0.0, 0.55]",
+        )
+        .replace(
+            "center_of_buoyancy = [0.0, 0.0, 0.4]",
+            "center_of_buoyancy = [0.0, 0.0, 0.3]",
+        );
+    let model = Model::from_toml_str(&toml, "separate-centres").unwrap();
+    assert_eq!(model.bodies[1].com.z, 0.55);
+    assert_eq!(model.bodies[1].cob.z, 0.3);
+    let mut data = Data::new(&model);
+    let (m, v, rho, g) = (4.0, 0.004, model.env.rho, model.env.g);
+    for q in [0.3, -1.1, 2.0] {
+        let s = State::from_eta(&[0.0; 6], &[q], &[0.0]);
+        configure(&model, &mut data, &s);
+        let mut out = [0.0];
+        dynamics::rnea(
+            &model,
+            &mut data,
+            &[0.0],
+            &[0.0],
+            Terms::RESTORING,
+            &mut out,
+        );
+        let exact = g * q.sin() * (m * 0.55 - rho * v * 0.3);
+        assert!(
+            (out[0] - exact).abs() < 1e-12,
+            "q = {q}: {} vs {exact}",
+            out[0]
+        );
+    }
+}

@@ -46,6 +46,23 @@ fn range(key: &str, v: &Bound<'_, PyAny>) -> PyResult<[f64; 2]> {
     Ok([r[0], r[1]])
 }
 
+/// A non-negative integer ≥ `min` (not a bool), or a clear error naming `key`.
+fn count(key: &str, v: &Bound<'_, PyAny>, min: usize) -> PyResult<usize> {
+    let bad = || {
+        format!(
+            "{key}: expected an integer >= {min}, got {}",
+            v.repr().map(|r| r.to_string()).unwrap_or_default()
+        )
+    };
+    if v.is_instance_of::<pyo3::types::PyBool>() || !v.is_instance_of::<pyo3::types::PyInt>() {
+        return Err(PyTypeError::new_err(bad()));
+    }
+    match v.extract::<i64>() {
+        Ok(x) if x >= min as i64 => Ok(x as usize),
+        _ => Err(PyValueError::new_err(bad())),
+    }
+}
+
 fn type_name(v: &Bound<'_, PyAny>) -> String {
     v.get_type()
         .name()
@@ -91,14 +108,7 @@ fn task_config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<TaskConfig> {
         let key: String = k.extract()?;
         match key.as_str() {
             "control_dt" => c.control_dt = float(&key, &v)?,
-            "substeps" => {
-                c.substeps = v.extract().map_err(|_| {
-                    PyTypeError::new_err(format!(
-                        "substeps: expected an integer >= 1, got {}",
-                        type_name(&v)
-                    ))
-                })?
-            }
+            "substeps" => c.substeps = count("substeps", &v, 1)?,
             "episode_seconds" => c.episode_seconds = float(&key, &v)?,
             "dx_range" => c.dx_range = range(&key, &v)?,
             "dy_range" => c.dy_range = range(&key, &v)?,
@@ -182,17 +192,35 @@ fn check_buffer<T: numpy::Element>(
     Ok(())
 }
 
+/// Borrow a buffer for writing, or raise ValueError naming it (read-only, or the same
+/// array passed twice).
+fn writable<'py, T: numpy::Element>(
+    name: &str,
+    a: &Bound<'py, numpy::PyArrayDyn<T>>,
+) -> PyResult<numpy::PyReadwriteArrayDyn<'py, T>> {
+    a.try_readwrite().map_err(|e| {
+        PyValueError::new_err(format!(
+            "{name}: expected a writable buffer not passed elsewhere in the call ({e})"
+        ))
+    })
+}
+
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (model, num_envs, num_threads = 0, autoreset = "next_step", **kwargs))]
+    #[pyo3(signature = (model, num_envs, num_threads = None, autoreset = "next_step", **kwargs))]
     fn new(
         model: &PyModel,
-        num_envs: usize,
-        num_threads: usize,
+        num_envs: &Bound<'_, PyAny>,
+        num_threads: Option<&Bound<'_, PyAny>>,
         autoreset: &str,
         kwargs: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
+        let num_envs = count("num_envs", num_envs, 1)?;
+        let num_threads = match num_threads {
+            Some(t) => count("num_threads", t, 0)?,
+            None => 0,
+        };
         let cfg = task_config(kwargs)?;
         let autoreset = match autoreset {
             "next_step" => Autoreset::NextStep,
@@ -244,6 +272,12 @@ impl PyBatch {
             .map(|(n, a, l)| (n.to_string(), a, l))
             .collect()
     }
+    /// Random payload mass (kg) of environment `i`'s episode.
+    fn payload(&self, i: usize) -> PyResult<f64> {
+        self.check_index(i)?;
+        Ok(self.batch.env_payload(i))
+    }
+
     /// (low, high) float32 bounds of the observation (obs_dim each).
     #[getter]
     fn obs_bounds<'py>(
@@ -284,13 +318,18 @@ impl PyBatch {
         let mask: Option<Vec<bool>> = match mask {
             Some(m) => {
                 check_buffer("reset_mask", m, &[n])?;
-                Some(m.readonly().as_slice()?.to_vec())
+                Some(
+                    m.try_readonly()
+                        .map_err(|e| PyValueError::new_err(format!("reset_mask: {e}")))?
+                        .as_slice()?
+                        .to_vec(),
+                )
             }
             None => None,
         };
         let seeds = seeds.unwrap_or_default();
-        let mut obs = obs.readwrite();
-        let mut info = info.readwrite();
+        let mut obs = writable("obs", obs)?;
+        let mut info = writable("info", info)?;
         let (o, i) = (obs.as_slice_mut()?, info.as_slice_mut()?);
         let batch = &mut self.batch;
         py.detach(|| batch.reset(&seeds, mask.as_deref(), o, i))
@@ -333,16 +372,14 @@ impl PyBatch {
         check_buffer("final_info", final_info, &[n, NINFO])?;
         check_buffer("ended", ended, &[n])?;
         let acts = actions.as_slice()?;
-        let (mut o, mut r, mut te, mut tr, mut i, mut fo, mut fi, mut e) = (
-            obs.readwrite(),
-            reward.readwrite(),
-            terminated.readwrite(),
-            truncated.readwrite(),
-            info.readwrite(),
-            final_obs.readwrite(),
-            final_info.readwrite(),
-            ended.readwrite(),
-        );
+        let mut o = writable("obs", obs)?;
+        let mut r = writable("reward", reward)?;
+        let mut te = writable("terminated", terminated)?;
+        let mut tr = writable("truncated", truncated)?;
+        let mut i = writable("info", info)?;
+        let mut fo = writable("final_obs", final_obs)?;
+        let mut fi = writable("final_info", final_info)?;
+        let mut e = writable("ended", ended)?;
         let bufs = StepBuffers {
             obs: o.as_slice_mut()?,
             reward: r.as_slice_mut()?,

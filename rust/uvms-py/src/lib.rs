@@ -16,7 +16,12 @@ use uvms_core::{Data, Integrator, Model, State, Stepper};
 
 /// Convert any array-like to a finite float64 vector of length `len`, or raise an error
 /// that names `field`.
-fn vec_arg(obj: &Bound<'_, PyAny>, field: &str, lens: &[usize], what: &str) -> PyResult<Vec<f64>> {
+pub(crate) fn vec_arg(
+    obj: &Bound<'_, PyAny>,
+    field: &str,
+    lens: &[usize],
+    what: &str,
+) -> PyResult<Vec<f64>> {
     let np = PyModule::import(obj.py(), "numpy")?;
     let arr = np.call_method1("asarray", (obj,)).map_err(|_| {
         PyTypeError::new_err(format!("{field}: expected an array of numbers ({what})"))
@@ -54,6 +59,17 @@ fn vec_arg(obj: &Bound<'_, PyAny>, field: &str, lens: &[usize], what: &str) -> P
         )));
     }
     Ok(v)
+}
+
+/// Raise ValueError when a result overflowed (finite but extreme inputs).
+fn finite_out(what: &str, v: &[f64]) -> PyResult<()> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(PyValueError::new_err(format!(
+            "{what}: the result is not finite (inputs too large for float64)"
+        )))
+    }
 }
 
 type Arr1<'py> = Bound<'py, PyArray1<f64>>;
@@ -119,6 +135,17 @@ impl PyModel {
         let mut eta = [0.0; 6];
         if v.len() == 6 {
             eta.copy_from_slice(&v);
+            let fixed_rot: Vec<usize> = (3..6)
+                .filter(|i| !self.model.free_vehicle.contains(i))
+                .collect();
+            if let Some(&i) = fixed_rot.iter().find(|&&i| eta[i] != 0.0) {
+                return Err(PyValueError::new_err(format!(
+                    "eta: element {i} ({}) is {} but that rotation is not free in model '{}' (expected 0)",
+                    ["x", "y", "z", "phi", "theta", "psi"][i],
+                    eta[i],
+                    self.model.spec.name
+                )));
+            }
             Ok((eta, true))
         } else {
             for (k, &i) in self.model.free_vehicle.iter().enumerate() {
@@ -314,6 +341,7 @@ impl PyModel {
         let zeta = self.zeta_arg(zeta, "zeta", "[nu_free (body frame), qdot]")?;
         self.configure(&eta, &q);
         dynamics::bias(&self.model, &mut self.data, &zeta);
+        finite_out("bias_forces", self.data.bias.as_slice())?;
         Ok(vec_out(py, self.data.bias.as_slice()))
     }
 
@@ -528,7 +556,7 @@ impl PyModel {
         zeta: &Bound<'py, PyAny>,
         tau: &Bound<'py, PyAny>,
         dt: f64,
-        substeps: usize,
+        substeps: i64,
         integrator: &str,
     ) -> PyResult<(Arr1<'py>, Arr1<'py>, Arr1<'py>)> {
         let (eta, full) = self.eta_arg(eta)?;
@@ -540,9 +568,12 @@ impl PyModel {
                 "dt: expected a finite time step > 0 s, got {dt}"
             )));
         }
-        if substeps == 0 {
-            return Err(PyValueError::new_err("substeps: expected an integer >= 1"));
+        if substeps < 1 {
+            return Err(PyValueError::new_err(format!(
+                "substeps: expected an integer >= 1, got {substeps}"
+            )));
         }
+        let substeps = substeps as usize;
         let scheme: Integrator = integrator
             .parse()
             .map_err(|e: String| PyValueError::new_err(format!("integrator: {e}")))?;
@@ -551,7 +582,7 @@ impl PyModel {
         let stepper = &mut self.stepper;
         py.detach(|| stepper.advance(model, &mut s, &tau, dt, substeps, scheme))
             .map_err(dyn_err)?;
-        let e = s.eta();
+        let e = s.eta_for(&self.model);
         let eta_out: Vec<f64> = if full {
             e.to_vec()
         } else {
