@@ -127,3 +127,198 @@ class Model:
     ) -> tuple[F64, F64, F64]:
         """Advance by dt s under constant tau in `substeps` steps ("rk4" or
         "semi_implicit_euler"); returns (eta, q, zeta), eta in the form given."""
+
+# ---- The paper's algorithms (issue 3: trajectories, redundancy resolution, SMC) ----------
+# Implemented in uvms-core `trajectory`, `redundancy`, `smc`, `energy`, `paper`; every
+# quantity in SI units and radians, earth frame NED unless a body frame is stated.
+
+PAPER_SETUP_KEYS: list[str]
+PAPER_METHODS: list[str]
+
+class TipTrajectory:
+    """A tool-frame trajectory in the earth frame: hold, or a straight line with cubic
+    (default) or quintic time scaling, position and orientation together (the turn is
+    about one fixed earth-frame axis: R(t) = Exp(s(t) delta) R0)."""
+
+    @staticmethod
+    def hold(position: ArrayLike, rotation: ArrayLike) -> TipTrajectory:
+        """Hold a pose: position (3,) m, rotation (3, 3) tool -> earth."""
+    @staticmethod
+    def line(
+        start_position: ArrayLike,
+        start_rotation: ArrayLike,
+        end_position: ArrayLike,
+        end_rotation: ArrayLike,
+        duration: float,
+        start_time: float = 0.0,
+        scaling: str = "cubic",
+    ) -> TipTrajectory:
+        """From one pose to another over `duration` s from `start_time`; at rest before
+        and after. scaling: "cubic" or "quintic"."""
+    @staticmethod
+    def line_by(
+        start_position: ArrayLike,
+        start_rotation: ArrayLike,
+        delta_position: ArrayLike,
+        delta_rotation: ArrayLike,
+        duration: float,
+        start_time: float = 0.0,
+        scaling: str = "cubic",
+    ) -> TipTrajectory:
+        """Move by delta_position (3,) m and turn by the earth-frame rotation vector
+        delta_rotation (3,) rad."""
+    def sample(self, t: float) -> dict[str, F64]:
+        """position (3,), rotation (3, 3), linear_velocity, angular_velocity,
+        linear_acceleration, angular_acceleration (3,) at time t (earth frame)."""
+    @property
+    def end_time(self) -> float:
+        """Time (s) after which the target is at rest."""
+
+class PerformanceIndex:
+    """J_p = J_p1 + J_p2 + J_p3 (paper Eq. 23), diagonal weights: J_p1 = 1/2 d^T W1 d with
+    d = r_CG - r_CB (earth frame; w1 = [1, 1, 0] is the horizontal-only variant, the part
+    that produces a restoring moment), J_p2 the joint-limit term (Eq. 21), J_p3 the
+    roll/pitch term (Eq. 22)."""
+
+    def __init__(
+        self,
+        model: Model,
+        w1: ArrayLike | None = None,
+        w2: ArrayLike | None = None,
+        w3: ArrayLike | None = None,
+    ) -> None:
+        """w1 (3,) 1/m^2 (default [1, 1, 1]), w2 (n,) (default 0), w3 (2,) [roll, pitch]
+        1/rad^2 (default 0); all >= 0."""
+    def value(self, eta: ArrayLike, q: ArrayLike) -> tuple[float, float, float]:
+        """(J_p1, J_p2, J_p3) at the configuration."""
+    def gradient(self, eta: ArrayLike, q: ArrayLike) -> F64:
+        """(ndof,) g with dJ_p/dt = g . zeta along the motion (zeta: body-frame
+        quasi-velocities)."""
+    @property
+    def weights(self) -> dict[str, list[float]]: ...
+
+def center_jacobians(model: Model, eta: ArrayLike, q: ArrayLike) -> tuple[F64, F64, F64, F64]:
+    """(r_CG (3,), r_CB (3,), J_CG (3, ndof), J_CB (3, ndof)): whole-system centres of
+    gravity and buoyancy (earth frame, m) with r_dot = J zeta."""
+
+def euler_rate_matrix(roll: float, pitch: float) -> F64:
+    """(3, 3) T with [phi_dot, theta_dot, psi_dot] = T omega_body (ZYX Euler rates)."""
+
+class RedundancyResolver:
+    """zeta_d = J+ (xdot_d + K_t e_t) + (I - J+ J)(gamma - kappa grad J_p) (paper Eqs.
+    16-24), J+ the damped least-squares pseudo-inverse (exact while sigma_min(J) >=
+    dls_threshold). Task rows: default the free vehicle DOFs' rows of [p; omega] (planar:
+    [x, z, theta_y])."""
+
+    def __init__(
+        self,
+        model: Model,
+        kappa: float = 0.0,
+        task_gain: float = 0.0,
+        w1: ArrayLike | None = None,
+        w2: ArrayLike | None = None,
+        w3: ArrayLike | None = None,
+        dls_threshold: float = 0.05,
+        dls_max_damping: float = 0.05,
+        task_rows: list[int] | None = None,
+    ) -> None: ...
+    def resolve(
+        self,
+        eta: ArrayLike,
+        q: ArrayLike,
+        trajectory: TipTrajectory,
+        t: float,
+        kappa_scale: float = 1.0,
+        gamma: ArrayLike | None = None,
+    ) -> F64:
+        """(ndof,) zeta_d at the configuration for the target at time t."""
+    @property
+    def jacobian(self) -> F64:
+        """(m, ndof) task Jacobian of the last resolve."""
+    @property
+    def pinv(self) -> F64:
+        """(ndof, m) J+ of the last resolve."""
+    @property
+    def projector(self) -> F64:
+        """(ndof, ndof) I - J+ J of the last resolve."""
+    @property
+    def gradient(self) -> F64:
+        """(ndof,) grad J_p of the last resolve."""
+    @property
+    def task_rows(self) -> list[int]: ...
+    @property
+    def info(self) -> dict[str, float]:
+        """j1, j2, j3, task_position_error (m), task_orientation_error (rad), sigma_min,
+        damping (lambda^2) of the last resolve."""
+
+class SlidingModeController:
+    """tau = M^(zeta_r_dot) + (C^(q, zeta) + D^(zeta)) zeta_r + G^ + K1 s + K2 sat(s / Phi)
+    (paper Eq. 25) on `model` as the nominal model, with e = [R_E^B (eta_d - eta) on the
+    free DOFs (rotation vector for the attitude), q_d - q] (Eq. 26), s = zeta_d - zeta +
+    Lambda e; K2 by Eq. 34 for the payload bound; thrusts by Eq. 35 with saturation, joint
+    torques clipped. Gains default to SmcTuning::for_control_period(control_dt)."""
+
+    def __init__(
+        self,
+        model: Model,
+        control_dt: float = 1e-3,
+        payload_mass_bound: float = 0.0,
+        payload_volume_bound: float = 0.0,
+        k2_rule: str = "eq34_componentwise",
+        k2_margin: float = 0.1,
+        lambda_: ArrayLike | None = None,
+        k1_rate: ArrayLike | None = None,
+        layer_rate: ArrayLike | None = None,
+        k2: ArrayLike | None = None,
+        phi_min: ArrayLike | None = None,
+    ) -> None:
+        """k2_rule: "constant", "eq34" (the paper's scalar bound) or "eq34_componentwise";
+        lambda_, k1_rate, layer_rate (1/s), k2 (N or N m), phi_min: (ndof,) overrides."""
+    def compute(
+        self,
+        eta: ArrayLike,
+        q: ArrayLike,
+        zeta: ArrayLike,
+        eta_d: ArrayLike,
+        q_d: ArrayLike,
+        zeta_d: ArrayLike,
+        zeta_dot_d: ArrayLike,
+    ) -> dict[str, F64 | float | int]:
+        """tau_command (ndof,) of Eq. 25, thrust (k,) after allocation and saturation,
+        thrust_scale, tau_applied (ndof,) = [T F; clipped tau_m], joints_clipped, e, e_dot,
+        s, zeta_r, zeta_r_dot, k2, phi (ndof,), eq34_bound."""
+    @property
+    def k1(self) -> F64:
+        """(ndof, ndof) K1 of the last compute (symmetric positive definite)."""
+    @property
+    def config(self) -> dict[str, list[float] | float]: ...
+
+class PaperController:
+    """The paper's stack as a policy: redundancy resolution (method "ik", "han",
+    "proposed" or "proposed_h") -> reference (eta_d, q_d, zeta_d, zeta_dot_d) -> SMC, all
+    on `model` without its payload. Settings: the keys of `paper_setup()`."""
+
+    def __init__(self, model: Model, method: str = "proposed", **settings: object) -> None: ...
+    def reset(
+        self, eta: ArrayLike, q: ArrayLike, trajectory: TipTrajectory, t0: float = 0.0
+    ) -> None:
+        """Start the reference at the configuration at time t0."""
+    def act(self, eta: ArrayLike, q: ArrayLike, zeta: ArrayLike) -> dict[str, F64 | float | int]:
+        """The SMC output (as SlidingModeController.compute) for the plant state at the
+        reference's time; then the reference advances by control_dt."""
+    @property
+    def reference(self) -> dict[str, object]:
+        """t, eta_d (6,), q_d, zeta_d, zeta_dot_d, j1, j2, j3, task_position_error."""
+    @property
+    def control_dt(self) -> float: ...
+
+def paper_setup(preset: str = "paper-planar", **settings: object) -> dict[str, object]:
+    """The reproduction's parameters (defaults documented in uvms-core `paper.rs`) with
+    `settings` applied; unknown keys raise ValueError."""
+
+def run_paper(
+    simulation: int, method: str, preset: str = "paper-planar", **settings: object
+) -> tuple[dict[str, F64], dict[str, object]]:
+    """Run Simulation 1 (hold the tool) or 2 (the line with the unknown 10 kg object) with
+    `method` natively (GIL released). Returns (trace: column -> (T,) array, every
+    `record_every` control steps; summary: metrics over every control step)."""

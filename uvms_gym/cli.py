@@ -54,5 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     from uvms_gym import bench
 
     bench.add_parser(sub)
+    from uvms_gym import paper
+
+    paper.add_parser(sub)
     args = parser.parse_args(argv)
     return int(args.func(args))

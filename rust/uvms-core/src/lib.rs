@@ -7,18 +7,24 @@
 //! linear-first; generalised velocity ζ = [ν_free, q̇] with ν in the body frame.
 
 pub mod batch;
+pub mod control;
 pub mod data;
 pub mod dynamics;
+pub mod energy;
 pub mod error;
 pub mod hydro;
 pub mod integrate;
 pub mod kinematics;
 pub mod model;
+pub mod paper;
 pub mod presets;
+pub mod redundancy;
+pub mod smc;
 pub mod spatial;
 pub mod spec;
 pub mod task;
 pub mod thrusters;
+pub mod trajectory;
 
 pub use data::Data;
 pub use error::{DynamicsError, ModelError};

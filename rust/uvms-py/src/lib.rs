@@ -2,6 +2,7 @@
 //! only; every computation lives in uvms-core.
 
 mod batch;
+mod control;
 
 use nalgebra::{DMatrix, Matrix3};
 use numpy::ndarray::{Array1, Array2, Array3};
@@ -614,6 +615,7 @@ impl PyModel {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyModel>()?;
     batch::register(m)?;
+    control::register(m)?;
     m.add(
         "PRESETS",
         uvms_core::presets::PRESETS

@@ -1,0 +1,243 @@
+//! The paper's closed loop (Secs. 3–5): redundancy resolution → reference (η_d, q_d, ζ_d,
+//! ζ̇_d) → sliding-mode controller → thruster allocation / torque limits → plant, with the
+//! actuator energy meter. Everything here is allocation-free after construction, so one
+//! [`ClosedLoop`] per environment can be stepped from a rayon batch.
+//!
+//! Timing (zero-order hold): at control time t_k the controller reads the plant state and
+//! the reference at t_k and computes τ_k; the plant is integrated over [t_k, t_k + Δt]
+//! with τ_k held (`physics_substeps` RK4 steps); then the reference is advanced to t_k+1.
+//! The planner and the controller use the *nominal* model (no payload); the plant the true
+//! one.
+
+use crate::energy::EnergyMeter;
+use crate::error::{DynamicsError, ModelError};
+use crate::integrate::{Integrator, State, Stepper};
+use crate::model::Model;
+use crate::redundancy::{ReferenceGenerator, ResolverConfig};
+use crate::smc::{SlidingModeController, SmcConfig, SmcOutput};
+use crate::trajectory::TipTrajectory;
+use nalgebra::DVector;
+
+/// A failure of the control stack (never a panic).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// A configuration value is not what it must be: `field` names it.
+    #[error("`{field}`: {message}")]
+    Config { field: String, message: String },
+    /// The damped task matrix J Jᵀ + λ² I could not be factorised (λ = 0 at a singularity).
+    #[error("the task Jacobian is singular and the damping is zero")]
+    Singular,
+    /// A plant or reference evaluation failed.
+    #[error(transparent)]
+    Dynamics(#[from] DynamicsError),
+    /// A model could not be built (e.g. the plant with its payload).
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+impl ControlError {
+    pub fn config(field: impl Into<String>, message: impl Into<String>) -> Self {
+        ControlError::Config {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Check that `v` has `len` finite entries that satisfy `ok`; `what` says what they must be.
+pub(crate) fn check_vec(
+    field: &str,
+    v: &[f64],
+    len: usize,
+    ok: impl Fn(f64) -> bool,
+    what: &str,
+) -> Result<(), ControlError> {
+    if v.len() != len {
+        return Err(ControlError::config(
+            field,
+            format!("expected {len} values ({what}), got {}", v.len()),
+        ));
+    }
+    match v.iter().position(|x| !(x.is_finite() && ok(*x))) {
+        Some(i) => Err(ControlError::config(
+            field,
+            format!("element {i} is {}; expected {what}", v[i]),
+        )),
+        None => Ok(()),
+    }
+}
+
+pub(crate) fn check_scalar(
+    field: &str,
+    x: f64,
+    ok: impl Fn(f64) -> bool,
+    what: &str,
+) -> Result<(), ControlError> {
+    if x.is_finite() && ok(x) {
+        Ok(())
+    } else {
+        Err(ControlError::config(
+            field,
+            format!("got {x}; expected {what}"),
+        ))
+    }
+}
+
+/// Timing of the closed loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopConfig {
+    /// Control period Δt (s): τ is held constant over it.
+    pub control_dt: f64,
+    /// Plant integration steps per control period.
+    pub physics_substeps: usize,
+    pub integrator: Integrator,
+}
+
+impl Default for LoopConfig {
+    /// 1 ms control period (1 kHz, the rate of electric manipulator joint controllers) with
+    /// one RK4 step (0.25 ms substeps change the paper runs by < 1e-13). The default SMC
+    /// rates ([`crate::smc::SmcTuning`]) need Δt ≤ 2 ms; at 5 ms they chatter. They are
+    /// that high because the unknown 10 kg object must leave less than 1 cm at the tool:
+    /// see `docs/paper-reproduction.md`.
+    fn default() -> Self {
+        Self {
+            control_dt: 1e-3,
+            physics_substeps: 1,
+            integrator: Integrator::Rk4,
+        }
+    }
+}
+
+impl LoopConfig {
+    pub fn validate(&self) -> Result<(), ControlError> {
+        check_scalar(
+            "control_dt",
+            self.control_dt,
+            |x| x > 0.0,
+            "a time step > 0 s",
+        )?;
+        if self.physics_substeps == 0 {
+            return Err(ControlError::config("physics_substeps", "expected >= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// One environment's controller stack: reference generator, SMC, stepper and energy meter.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop {
+    pub reference: ReferenceGenerator,
+    pub smc: SlidingModeController,
+    /// The controller output of the last control step.
+    pub out: SmcOutput,
+    pub stepper: Stepper,
+    pub energy: EnergyMeter,
+    pub config: LoopConfig,
+    /// Time of the plant state, s.
+    pub t: f64,
+    qdot0: DVector<f64>,
+}
+
+impl ClosedLoop {
+    /// `plant` and `nominal` must share their structure (the nominal model is the plant
+    /// without its payload, e.g. `plant.with_payload(0.0, 0.0)`).
+    pub fn new(
+        plant: &Model,
+        nominal: &Model,
+        resolver: ResolverConfig,
+        smc: SmcConfig,
+        config: LoopConfig,
+    ) -> Result<Self, ControlError> {
+        config.validate()?;
+        if plant.ndof() != nominal.ndof() || plant.bodies.len() != nominal.bodies.len() {
+            return Err(ControlError::config(
+                "nominal",
+                "the nominal model must have the plant's structure",
+            ));
+        }
+        Ok(Self {
+            reference: ReferenceGenerator::new(nominal, resolver)?,
+            smc: SlidingModeController::new(nominal, smc)?,
+            out: SmcOutput::new(nominal),
+            stepper: Stepper::new(plant),
+            energy: EnergyMeter::default(),
+            config,
+            t: 0.0,
+            qdot0: DVector::zeros(nominal.njoints()),
+        })
+    }
+
+    /// Start at plant state `state` and time `t0`: the reference starts at the same
+    /// configuration (the paper's simulations), the energy meter at zero.
+    pub fn reset(
+        &mut self,
+        nominal: &Model,
+        state: &State,
+        trajectory: &TipTrajectory,
+        t0: f64,
+    ) -> Result<(), ControlError> {
+        self.t = t0;
+        self.energy = EnergyMeter::default();
+        self.reference.reset(nominal, state, trajectory, t0)
+    }
+
+    /// One control period: [`Self::control`] then [`Self::advance`].
+    pub fn step(
+        &mut self,
+        plant: &Model,
+        nominal: &Model,
+        state: &mut State,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError> {
+        self.control(nominal, state)?;
+        self.advance(plant, nominal, state, trajectory)
+    }
+
+    /// The controller output at plant state `state` and the current reference into
+    /// `self.out` (τ of Eq. 25, thrusts, applied τ).
+    pub fn control(&mut self, nominal: &Model, state: &State) -> Result<(), ControlError> {
+        self.smc.compute(
+            nominal,
+            state,
+            &self.reference.reference.desired,
+            &mut self.out,
+        )
+    }
+
+    /// Integrate the plant over Δt with `self.out.tau_applied` held (metering the energy),
+    /// then advance the reference to t + Δt.
+    pub fn advance(
+        &mut self,
+        plant: &Model,
+        nominal: &Model,
+        state: &mut State,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError> {
+        let dt = self.config.control_dt;
+        let n = self.config.physics_substeps;
+        let h = dt / n as f64;
+        let nf = plant.nfree_vehicle();
+        let nj = plant.njoints();
+        for _ in 0..n {
+            self.qdot0.copy_from(&state.zeta.rows(nf, nj));
+            self.stepper.step(
+                plant,
+                state,
+                self.out.tau_applied.as_slice(),
+                h,
+                self.config.integrator,
+            )?;
+            self.energy.accumulate(
+                plant,
+                self.out.thrust.as_slice(),
+                &self.out.tau_applied.as_slice()[nf..],
+                self.qdot0.as_slice(),
+                &state.zeta.as_slice()[nf..],
+                h,
+            );
+        }
+        self.reference.advance(nominal, trajectory, dt)?;
+        self.t += dt;
+        Ok(())
+    }
+}

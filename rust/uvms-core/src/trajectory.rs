@@ -1,0 +1,323 @@
+//! End-effector (tool-frame) trajectories for the redundancy resolution (paper Sec. 5):
+//! hold a pose, or move along a straight line with a cubic (or quintic) time scaling,
+//! position and orientation together.
+//!
+//! Frames and units: every quantity is in the earth frame (NED, z down), m, rad, s. The
+//! orientation is the tool → earth rotation matrix; angular velocities and accelerations
+//! are earth-frame vectors. A line turns the tool about one fixed earth-frame axis:
+//! `R(t) = Exp(s(t) δ) R₀` with `δ = log(R₁ R₀ᵀ)` (rotation vector, |δ| < π), so that
+//! `ω(t) = ṡ(t) δ` and `ω̇(t) = s̈(t) δ` exactly. Sampling never allocates.
+
+use crate::spatial::Pose;
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+
+/// Time scaling s(τ) on τ = (t − t₀)/T ∈ [0, 1], with s(0) = 0, s(1) = 1 and zero
+/// velocity at both ends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum TimeScaling {
+    /// s = 3τ² − 2τ³ (the paper's "cubic polynomial" profile; acceleration jumps at the
+    /// ends).
+    #[default]
+    Cubic,
+    /// s = 10τ³ − 15τ⁴ + 6τ⁵ (also zero acceleration at both ends).
+    Quintic,
+}
+
+impl TimeScaling {
+    /// (s, ds/dτ, d²s/dτ²) at τ, clamped to [0, 1] (constant outside).
+    pub fn eval(self, tau: f64) -> (f64, f64, f64) {
+        if tau <= 0.0 {
+            return (0.0, 0.0, 0.0);
+        }
+        if tau >= 1.0 {
+            return (1.0, 0.0, 0.0);
+        }
+        let t2 = tau * tau;
+        match self {
+            TimeScaling::Cubic => (
+                3.0 * t2 - 2.0 * t2 * tau,
+                6.0 * tau - 6.0 * t2,
+                6.0 - 12.0 * tau,
+            ),
+            TimeScaling::Quintic => {
+                let t3 = t2 * tau;
+                (
+                    10.0 * t3 - 15.0 * t3 * tau + 6.0 * t3 * t2,
+                    30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2,
+                    60.0 * tau - 180.0 * t2 + 120.0 * t3,
+                )
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for TimeScaling {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "cubic" => Ok(Self::Cubic),
+            "quintic" => Ok(Self::Quintic),
+            _ => Err(format!(
+                "unknown time scaling `{s}`; expected `cubic` or `quintic`"
+            )),
+        }
+    }
+}
+
+/// The desired tool frame at one instant, earth frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TipTarget {
+    /// Tool-frame origin, m.
+    pub position: Vector3<f64>,
+    /// Tool → earth rotation.
+    pub rotation: Matrix3<f64>,
+    /// ṗ, m/s.
+    pub linear_velocity: Vector3<f64>,
+    /// ω (earth frame), rad/s.
+    pub angular_velocity: Vector3<f64>,
+    /// p̈, m/s².
+    pub linear_acceleration: Vector3<f64>,
+    /// ω̇ (earth frame), rad/s².
+    pub angular_acceleration: Vector3<f64>,
+}
+
+impl TipTarget {
+    /// At rest at `pose`.
+    pub fn at_rest(pose: &Pose) -> Self {
+        Self {
+            position: pose.pos,
+            rotation: pose.rot,
+            linear_velocity: Vector3::zeros(),
+            angular_velocity: Vector3::zeros(),
+            linear_acceleration: Vector3::zeros(),
+            angular_acceleration: Vector3::zeros(),
+        }
+    }
+
+    /// The earth-frame twist [ṗ; ω] as a 6-array (linear first).
+    pub fn twist(&self) -> [f64; 6] {
+        let (v, w) = (self.linear_velocity, self.angular_velocity);
+        [v.x, v.y, v.z, w.x, w.y, w.z]
+    }
+}
+
+/// A tool-frame trajectory in the earth frame. Small and `Copy`: store one per
+/// environment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TipTrajectory {
+    /// Hold one pose for all t.
+    Hold { pose: Pose },
+    /// Straight line from `start` to `end`, position and orientation with the same time
+    /// scaling, over [t₀, t₀ + T]; holds `start` before and `end` after.
+    Line {
+        start: Pose,
+        end: Pose,
+        /// δ = log(R₁ R₀ᵀ), earth-frame rotation vector, rad.
+        rotation: Vector3<f64>,
+        start_time: f64,
+        duration: f64,
+        scaling: TimeScaling,
+    },
+}
+
+/// Rotation vector (axis · angle, rad) of a rotation matrix (log map), |angle| ≤ π.
+/// Robust for angles near 0 and π and for matrices a few ulps from orthonormal (via the
+/// quaternion of Shepperd's method and atan2, no acos).
+pub fn rotation_vector(r: &Matrix3<f64>) -> Vector3<f64> {
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r));
+    let (w, v) = (q.scalar(), q.imag());
+    let (w, v) = if w < 0.0 { (-w, -v) } else { (w, v) };
+    let s = v.norm();
+    if s < 1e-12 {
+        // θ ≈ 2 s: φ = 2 v (1 + O(θ²)).
+        return v * (2.0 / w.max(1e-300));
+    }
+    v * (2.0 * s.atan2(w) / s)
+}
+
+/// Rotation matrix of a rotation vector (exp map).
+pub fn rotation_exp(v: &Vector3<f64>) -> Matrix3<f64> {
+    *Rotation3::from_scaled_axis(*v).matrix()
+}
+
+impl TipTrajectory {
+    /// Hold `pose` (tool frame → earth).
+    pub fn hold(pose: Pose) -> Self {
+        TipTrajectory::Hold { pose }
+    }
+
+    /// A straight line from `start` to `end` over `duration` s beginning at `start_time`.
+    /// Errors when the duration is not a finite positive number or the turn is a half
+    /// revolution (axis undefined).
+    pub fn line(
+        start: Pose,
+        end: Pose,
+        start_time: f64,
+        duration: f64,
+        scaling: TimeScaling,
+    ) -> Result<Self, String> {
+        if !(duration.is_finite() && duration > 0.0) {
+            return Err(format!(
+                "duration: expected a finite time > 0 s, got {duration}"
+            ));
+        }
+        if !start_time.is_finite() {
+            return Err(format!(
+                "start_time: expected a finite time, got {start_time}"
+            ));
+        }
+        let rotation = rotation_vector(&(end.rot * start.rot.transpose()));
+        if rotation.norm() > std::f64::consts::PI - 1e-9 {
+            return Err("end rotation: a half turn from the start has no unique axis".into());
+        }
+        Ok(TipTrajectory::Line {
+            start,
+            end,
+            rotation,
+            start_time,
+            duration,
+            scaling,
+        })
+    }
+
+    /// A line that moves the tool by `delta_position` (earth frame, m) and turns it by the
+    /// earth-frame rotation vector `delta_rotation` (rad): `R₁ = Exp(δ) R₀`.
+    pub fn line_by(
+        start: Pose,
+        delta_position: Vector3<f64>,
+        delta_rotation: Vector3<f64>,
+        start_time: f64,
+        duration: f64,
+        scaling: TimeScaling,
+    ) -> Result<Self, String> {
+        let end = Pose::new(
+            rotation_exp(&delta_rotation) * start.rot,
+            start.pos + delta_position,
+        );
+        Self::line(start, end, start_time, duration, scaling)
+    }
+
+    /// The time after which the target is at rest.
+    pub fn end_time(&self) -> f64 {
+        match self {
+            TipTrajectory::Hold { .. } => 0.0,
+            TipTrajectory::Line {
+                start_time,
+                duration,
+                ..
+            } => start_time + duration,
+        }
+    }
+
+    /// The final pose.
+    pub fn final_pose(&self) -> Pose {
+        match self {
+            TipTrajectory::Hold { pose } => *pose,
+            TipTrajectory::Line { end, .. } => *end,
+        }
+    }
+
+    /// The target at time `t` (s) into `out`.
+    pub fn sample(&self, t: f64, out: &mut TipTarget) {
+        match self {
+            TipTrajectory::Hold { pose } => *out = TipTarget::at_rest(pose),
+            TipTrajectory::Line {
+                start,
+                end,
+                rotation,
+                start_time,
+                duration,
+                scaling,
+            } => {
+                let tau = (t - start_time) / duration;
+                let (s, ds, dds) = scaling.eval(tau);
+                let (sd, sdd) = (ds / duration, dds / (duration * duration));
+                let dp = end.pos - start.pos;
+                out.position = start.pos + dp * s;
+                out.rotation = rotation_exp(&(rotation * s)) * start.rot;
+                out.linear_velocity = dp * sd;
+                out.angular_velocity = rotation * sd;
+                out.linear_acceleration = dp * sdd;
+                out.angular_acceleration = rotation * sdd;
+            }
+        }
+    }
+
+    /// The target at time `t` (convenience).
+    pub fn at(&self, t: f64) -> TipTarget {
+        let mut out = TipTarget::at_rest(&Pose::identity());
+        self.sample(t, &mut out);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scalings_have_their_boundary_conditions() {
+        for sc in [TimeScaling::Cubic, TimeScaling::Quintic] {
+            assert_eq!(sc.eval(0.0), (0.0, 0.0, 0.0));
+            assert_eq!(sc.eval(1.0), (1.0, 0.0, 0.0));
+            let (s, ds, _) = sc.eval(0.5);
+            assert!((s - 0.5).abs() < 1e-15 && ds > 0.0);
+            // Derivatives by central differences.
+            for tau in [0.1, 0.37, 0.8] {
+                let h = 1e-6;
+                let (a, da, dda) = sc.eval(tau);
+                let (p, dp, _) = sc.eval(tau + h);
+                let (m, dm, _) = sc.eval(tau - h);
+                assert!(((p - m) / (2.0 * h) - da).abs() < 1e-8);
+                assert!(((dp - dm) / (2.0 * h) - dda).abs() < 1e-6);
+                assert!((0.0..=1.0).contains(&a));
+            }
+        }
+        let (_, _, a) = TimeScaling::Quintic.eval(1e-9);
+        assert!(a.abs() < 1e-6);
+    }
+
+    #[test]
+    fn line_velocity_matches_differences() {
+        let start = Pose::from_xyz_rpy([0.2, 0.0, 1.0], [0.1, 0.5, -0.3]);
+        let traj = TipTrajectory::line_by(
+            start,
+            Vector3::new(3.0, 0.5, 2.0),
+            Vector3::new(0.1, 0.35, 0.2),
+            0.5,
+            6.0,
+            TimeScaling::Cubic,
+        )
+        .unwrap();
+        let p0 = traj.at(0.0);
+        assert!((p0.position - start.pos).norm() < 1e-15);
+        let p1 = traj.at(10.0);
+        assert!((p1.position - Vector3::new(3.2, 0.5, 3.0)).norm() < 1e-14);
+        let want = rotation_exp(&Vector3::new(0.1, 0.35, 0.2)) * start.rot;
+        assert!((p1.rotation - want).norm() < 1e-12);
+        for t in [0.9, 2.0, 4.4] {
+            let h = 1e-6;
+            let (a, b, c) = (traj.at(t - h), traj.at(t), traj.at(t + h));
+            let v = (c.position - a.position) / (2.0 * h);
+            assert!((v - b.linear_velocity).norm() < 1e-7);
+            // ω from Ṙ Rᵀ = [ω]×.
+            let w = (c.rotation - a.rotation) / (2.0 * h) * b.rotation.transpose();
+            let w = Vector3::new(w[(2, 1)], w[(0, 2)], w[(1, 0)]);
+            assert!((w - b.angular_velocity).norm() < 1e-7);
+            let acc = (c.linear_velocity - a.linear_velocity) / (2.0 * h);
+            assert!((acc - b.linear_acceleration).norm() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn bad_lines_are_rejected() {
+        let p = Pose::identity();
+        assert!(TipTrajectory::line(p, p, 0.0, 0.0, TimeScaling::Cubic).is_err());
+        assert!(TipTrajectory::line(p, p, 0.0, f64::NAN, TimeScaling::Cubic).is_err());
+        let half = Pose::new(
+            rotation_exp(&Vector3::new(0.0, std::f64::consts::PI, 0.0)),
+            p.pos,
+        );
+        assert!(TipTrajectory::line(p, half, 0.0, 1.0, TimeScaling::Cubic).is_err());
+    }
+}

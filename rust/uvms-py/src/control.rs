@@ -1,0 +1,1137 @@
+//! Bindings of the paper's algorithms (uvms-core `trajectory`, `redundancy`, `smc`,
+//! `energy`, `paper`): conversion and validation only. See `uvms_gym/_core.pyi`.
+
+use crate::{vec_arg, PyModel};
+use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3};
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyDictMethods};
+use uvms_core::control::ControlError;
+use uvms_core::model::Model;
+use uvms_core::paper::{self, Method, PaperSetup, Simulation, Summary};
+use uvms_core::redundancy::{
+    self, DlsConfig, IndexWeights, PerformanceIndex, RedundancyResolver, ReferenceGenerator,
+    ResolverConfig,
+};
+use uvms_core::smc::{
+    K2Rule, PayloadBound, SlidingModeController, SmcConfig, SmcOutput, SmcTuning,
+};
+use uvms_core::spatial::Pose;
+use uvms_core::trajectory::{TimeScaling, TipTrajectory};
+use uvms_core::{kinematics, Data, Integrator, State};
+
+type Arr1<'py> = Bound<'py, PyArray1<f64>>;
+type Arr2<'py> = Bound<'py, PyArray2<f64>>;
+
+fn ctl_err(e: ControlError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn vout<'py>(py: Python<'py>, v: &[f64]) -> Arr1<'py> {
+    Array1::from_vec(v.to_vec()).into_pyarray(py)
+}
+
+fn mout<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Arr2<'py> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+fn m3out<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Arr2<'py> {
+    Array2::from_shape_fn((3, 3), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+fn v3(obj: &Bound<'_, PyAny>, field: &str, what: &str) -> PyResult<Vector3<f64>> {
+    let v = vec_arg(obj, field, &[3], what)?;
+    Ok(Vector3::new(v[0], v[1], v[2]))
+}
+
+/// A (3, 3) rotation matrix (orthonormal, det +1 to 1e-6).
+fn rot_arg(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Matrix3<f64>> {
+    let np = PyModule::import(obj.py(), "numpy")?;
+    let arr = np
+        .call_method1("asarray", (obj, "float64"))
+        .map_err(|_| PyTypeError::new_err(format!("{field}: expected a (3, 3) rotation matrix")))?;
+    let shape: Vec<usize> = arr.getattr("shape")?.extract()?;
+    if shape != [3, 3] {
+        return Err(PyValueError::new_err(format!(
+            "{field}: expected shape (3, 3) (rotation matrix, tool → earth), got {shape:?}"
+        )));
+    }
+    let flat = arr.call_method0("ravel")?;
+    let v = vec_arg(&flat, field, &[9], "rotation matrix entries")?;
+    let r = Matrix3::from_row_slice(&v);
+    if (r.transpose() * r - Matrix3::identity()).norm() > 1e-6 || r.determinant() < 0.0 {
+        return Err(PyValueError::new_err(format!(
+            "{field}: not a rotation matrix (RᵀR = I and det R = +1 to 1e-6)"
+        )));
+    }
+    Ok(r)
+}
+
+/// η as 6-vector from 6 values or the free subset.
+fn eta_arg(model: &Model, obj: &Bound<'_, PyAny>, field: &str) -> PyResult<[f64; 6]> {
+    let nf = model.nfree_vehicle();
+    let mut lens = vec![6];
+    if nf != 6 {
+        lens.push(nf);
+    }
+    let v = vec_arg(
+        obj,
+        field,
+        &lens,
+        "vehicle pose [x, y, z, phi, theta, psi] (m, rad, earth frame NED) or its free subset",
+    )?;
+    let mut eta = [0.0; 6];
+    if v.len() == 6 {
+        eta.copy_from_slice(&v);
+        if let Some(i) = (3..6).find(|i| !model.free_vehicle.contains(i) && eta[*i] != 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "{field}: element {i} ({}) is {} but that rotation is not free in model '{}' (expected 0)",
+                ["x", "y", "z", "phi", "theta", "psi"][i],
+                eta[i],
+                model.spec.name
+            )));
+        }
+    } else {
+        for (k, &i) in model.free_vehicle.iter().enumerate() {
+            eta[i] = v[k];
+        }
+    }
+    Ok(eta)
+}
+
+fn q_arg(model: &Model, obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Vec<f64>> {
+    vec_arg(obj, field, &[model.njoints()], "joint angles, rad")
+}
+
+fn zeta_arg(model: &Model, obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Vec<f64>> {
+    vec_arg(
+        obj,
+        field,
+        &[model.ndof()],
+        "[nu_free (body frame), qdot], m/s and rad/s",
+    )
+}
+
+fn weights_from(
+    model: &Model,
+    w1: &Bound<'_, PyAny>,
+    w2: Option<&Bound<'_, PyAny>>,
+    w3: &Bound<'_, PyAny>,
+) -> PyResult<IndexWeights> {
+    let w1 = vec_arg(
+        w1,
+        "w1",
+        &[3],
+        "diag(W1) on r_CG - r_CB (earth x, y, z), 1/m^2",
+    )?;
+    let w2 = match w2 {
+        Some(o) => vec_arg(
+            o,
+            "w2",
+            &[model.njoints()],
+            "diag(W2), one weight per joint",
+        )?,
+        None => vec![0.0; model.njoints()],
+    };
+    let w3 = vec_arg(w3, "w3", &[2], "diag(W3) on [roll, pitch], 1/rad^2")?;
+    let w = IndexWeights {
+        w1: [w1[0], w1[1], w1[2]],
+        w2,
+        w3: [w3[0], w3[1]],
+    };
+    w.validate(model).map_err(ctl_err)?;
+    Ok(w)
+}
+
+// ---------------------------------------------------------------------------------------
+// Trajectories
+
+/// A tool-frame trajectory (earth frame): hold, or straight line with cubic/quintic time
+/// scaling.
+#[pyclass(name = "TipTrajectory", module = "uvms_gym._core", from_py_object)]
+#[derive(Clone)]
+pub(crate) struct PyTipTrajectory {
+    pub(crate) traj: TipTrajectory,
+}
+
+fn scaling_arg(s: &str) -> PyResult<TimeScaling> {
+    s.parse()
+        .map_err(|e: String| PyValueError::new_err(format!("scaling: {e}")))
+}
+
+#[pymethods]
+impl PyTipTrajectory {
+    /// Hold the pose (position (3,), rotation (3, 3) tool → earth).
+    #[staticmethod]
+    fn hold(position: &Bound<'_, PyAny>, rotation: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let p = v3(position, "position", "tool position, earth frame, m")?;
+        let r = rot_arg(rotation, "rotation")?;
+        Ok(Self {
+            traj: TipTrajectory::hold(Pose::new(r, p)),
+        })
+    }
+
+    /// Straight line from one pose to another over `duration` s from `start_time`.
+    #[staticmethod]
+    #[pyo3(signature = (start_position, start_rotation, end_position, end_rotation, duration, start_time = 0.0, scaling = "cubic"))]
+    fn line(
+        start_position: &Bound<'_, PyAny>,
+        start_rotation: &Bound<'_, PyAny>,
+        end_position: &Bound<'_, PyAny>,
+        end_rotation: &Bound<'_, PyAny>,
+        duration: f64,
+        start_time: f64,
+        scaling: &str,
+    ) -> PyResult<Self> {
+        let p0 = v3(start_position, "start_position", "m, earth frame")?;
+        let r0 = rot_arg(start_rotation, "start_rotation")?;
+        let p1 = v3(end_position, "end_position", "m, earth frame")?;
+        let r1 = rot_arg(end_rotation, "end_rotation")?;
+        TipTrajectory::line(
+            Pose::new(r0, p0),
+            Pose::new(r1, p1),
+            start_time,
+            duration,
+            scaling_arg(scaling)?,
+        )
+        .map(|traj| Self { traj })
+        .map_err(PyValueError::new_err)
+    }
+
+    /// Straight line that moves the tool by `delta_position` (earth frame, m) and turns it
+    /// by the earth-frame rotation vector `delta_rotation` (rad).
+    #[staticmethod]
+    #[pyo3(signature = (start_position, start_rotation, delta_position, delta_rotation, duration, start_time = 0.0, scaling = "cubic"))]
+    fn line_by(
+        start_position: &Bound<'_, PyAny>,
+        start_rotation: &Bound<'_, PyAny>,
+        delta_position: &Bound<'_, PyAny>,
+        delta_rotation: &Bound<'_, PyAny>,
+        duration: f64,
+        start_time: f64,
+        scaling: &str,
+    ) -> PyResult<Self> {
+        let p0 = v3(start_position, "start_position", "m, earth frame")?;
+        let r0 = rot_arg(start_rotation, "start_rotation")?;
+        let dp = v3(delta_position, "delta_position", "m, earth frame")?;
+        let dr = v3(
+            delta_rotation,
+            "delta_rotation",
+            "rotation vector, rad, earth frame",
+        )?;
+        TipTrajectory::line_by(
+            Pose::new(r0, p0),
+            dp,
+            dr,
+            start_time,
+            duration,
+            scaling_arg(scaling)?,
+        )
+        .map(|traj| Self { traj })
+        .map_err(PyValueError::new_err)
+    }
+
+    /// The target at time `t`: dict of position (3,), rotation (3, 3), linear_velocity,
+    /// angular_velocity, linear_acceleration, angular_acceleration (3,) (earth frame).
+    fn sample<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
+        if !t.is_finite() {
+            return Err(PyValueError::new_err(format!(
+                "t: expected a finite time, got {t}"
+            )));
+        }
+        let s = self.traj.at(t);
+        let d = PyDict::new(py);
+        d.set_item("position", vout(py, s.position.as_slice()))?;
+        d.set_item("rotation", m3out(py, &s.rotation))?;
+        d.set_item("linear_velocity", vout(py, s.linear_velocity.as_slice()))?;
+        d.set_item("angular_velocity", vout(py, s.angular_velocity.as_slice()))?;
+        d.set_item(
+            "linear_acceleration",
+            vout(py, s.linear_acceleration.as_slice()),
+        )?;
+        d.set_item(
+            "angular_acceleration",
+            vout(py, s.angular_acceleration.as_slice()),
+        )?;
+        Ok(d)
+    }
+
+    /// Time after which the target is at rest, s.
+    #[getter]
+    fn end_time(&self) -> f64 {
+        self.traj.end_time()
+    }
+
+    fn __repr__(&self) -> String {
+        match self.traj {
+            TipTrajectory::Hold { pose } => format!("TipTrajectory.hold(position={:?})", pose.pos.as_slice()),
+            TipTrajectory::Line {
+                start,
+                end,
+                duration,
+                start_time,
+                scaling,
+                ..
+            } => format!(
+                "TipTrajectory.line({:?} -> {:?}, start_time={start_time}, duration={duration}, scaling={scaling:?})",
+                start.pos.as_slice(),
+                end.pos.as_slice()
+            ),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Performance index and resolver
+
+/// The performance index J_p = J_p1 + J_p2 + J_p3 (paper Eq. 23) and its ζ-gradient.
+#[pyclass(name = "PerformanceIndex", module = "uvms_gym._core")]
+pub(crate) struct PyPerformanceIndex {
+    model: Model,
+    data: Data,
+    index: PerformanceIndex,
+}
+
+impl PyPerformanceIndex {
+    fn configure(&mut self, eta: &[f64; 6], q: &[f64]) {
+        let s = State::from_eta(eta, q, &vec![0.0; self.model.ndof()]);
+        let rot = s.attitude.to_rotation_matrix().into_inner();
+        kinematics::update(&self.model, &mut self.data, &s.position, &rot, q);
+    }
+}
+
+#[pymethods]
+impl PyPerformanceIndex {
+    #[new]
+    #[pyo3(signature = (model, w1 = None, w2 = None, w3 = None))]
+    fn new(
+        py: Python<'_>,
+        model: &PyModel,
+        w1: Option<&Bound<'_, PyAny>>,
+        w2: Option<&Bound<'_, PyAny>>,
+        w3: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let m = model.model.clone();
+        let one = vec![1.0; 3].into_pyobject(py)?.into_any();
+        let zero2 = vec![0.0; 2].into_pyobject(py)?.into_any();
+        let w = weights_from(&m, w1.unwrap_or(&one), w2, w3.unwrap_or(&zero2))?;
+        Ok(Self {
+            data: Data::new(&m),
+            index: PerformanceIndex::new(&m, w).map_err(ctl_err)?,
+            model: m,
+        })
+    }
+
+    /// (J_p1, J_p2, J_p3) at the configuration (eta, q).
+    fn value(&mut self, eta: &Bound<'_, PyAny>, q: &Bound<'_, PyAny>) -> PyResult<(f64, f64, f64)> {
+        let e = eta_arg(&self.model, eta, "eta")?;
+        let q = q_arg(&self.model, q, "q")?;
+        self.configure(&e, &q);
+        let v = self.index.evaluate(&self.model, &self.data, &q, None);
+        Ok((v.j1, v.j2, v.j3))
+    }
+
+    /// g (ndof,) with dJ_p/dt = g · zeta along the motion.
+    fn gradient<'py>(
+        &mut self,
+        py: Python<'py>,
+        eta: &Bound<'py, PyAny>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Arr1<'py>> {
+        let e = eta_arg(&self.model, eta, "eta")?;
+        let q = q_arg(&self.model, q, "q")?;
+        self.configure(&e, &q);
+        let mut g = vec![0.0; self.model.ndof()];
+        self.index
+            .evaluate(&self.model, &self.data, &q, Some(g.as_mut_slice()));
+        Ok(vout(py, &g))
+    }
+
+    /// {"w1": [3], "w2": [n], "w3": [2]}.
+    #[getter]
+    fn weights<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let w = &self.index.weights;
+        d.set_item("w1", w.w1.to_vec())?;
+        d.set_item("w2", w.w2.clone())?;
+        d.set_item("w3", w.w3.to_vec())?;
+        Ok(d)
+    }
+}
+
+/// (r_CG (3,), r_CB (3,), J_CG (3, ndof), J_CB (3, ndof)): whole-system centres (earth
+/// frame) and their ζ-Jacobians.
+#[pyfunction]
+fn center_jacobians<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    eta: &Bound<'py, PyAny>,
+    q: &Bound<'py, PyAny>,
+) -> PyResult<(Arr1<'py>, Arr1<'py>, Arr2<'py>, Arr2<'py>)> {
+    let m = &model.model;
+    let e = eta_arg(m, eta, "eta")?;
+    let q = q_arg(m, q, "q")?;
+    let s = State::from_eta(&e, &q, &vec![0.0; m.ndof()]);
+    let rot = s.attitude.to_rotation_matrix().into_inner();
+    let mut data = Data::new(m);
+    kinematics::update(m, &mut data, &s.position, &rot, &q);
+    let (mut jg, mut jb) = (DMatrix::zeros(3, m.ndof()), DMatrix::zeros(3, m.ndof()));
+    let (cg, cb) = redundancy::center_jacobians(m, &data, &mut jg, &mut jb);
+    Ok((
+        vout(py, cg.as_slice()),
+        vout(py, cb.as_slice()),
+        mout(py, &jg),
+        mout(py, &jb),
+    ))
+}
+
+/// T(Θ) (3, 3): [phi_dot, theta_dot, psi_dot] = T omega_body (ZYX Euler rates).
+#[pyfunction]
+fn euler_rate_matrix<'py>(py: Python<'py>, roll: f64, pitch: f64) -> Arr2<'py> {
+    m3out(py, &redundancy::euler_rate_matrix(roll, pitch))
+}
+
+/// Redundancy resolution (paper Eqs. 16–24): zeta_d = J⁺(xdot_d + K_t e_t) + (I − J⁺J)γ.
+#[pyclass(name = "RedundancyResolver", module = "uvms_gym._core")]
+pub(crate) struct PyResolver {
+    model: Model,
+    resolver: RedundancyResolver,
+    info: redundancy::ResolveInfo,
+}
+
+#[pymethods]
+impl PyResolver {
+    #[new]
+    #[pyo3(signature = (model, kappa = 0.0, task_gain = 0.0, w1 = None, w2 = None, w3 = None, dls_threshold = 0.05, dls_max_damping = 0.05, task_rows = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        model: &PyModel,
+        kappa: f64,
+        task_gain: f64,
+        w1: Option<&Bound<'_, PyAny>>,
+        w2: Option<&Bound<'_, PyAny>>,
+        w3: Option<&Bound<'_, PyAny>>,
+        dls_threshold: f64,
+        dls_max_damping: f64,
+        task_rows: Option<Vec<usize>>,
+    ) -> PyResult<Self> {
+        let m = model.model.clone();
+        let zero3 = vec![0.0; 3].into_pyobject(py)?.into_any();
+        let zero2 = vec![0.0; 2].into_pyobject(py)?.into_any();
+        let weights = weights_from(&m, w1.unwrap_or(&zero3), w2, w3.unwrap_or(&zero2))?;
+        let cfg = ResolverConfig {
+            kappa,
+            task_gain,
+            weights,
+            dls: DlsConfig {
+                threshold: dls_threshold,
+                max_damping: dls_max_damping,
+            },
+            task_rows: task_rows.unwrap_or_default(),
+            kappa_ramp: 0.0,
+        };
+        Ok(Self {
+            resolver: RedundancyResolver::new(&m, cfg).map_err(ctl_err)?,
+            model: m,
+            info: Default::default(),
+        })
+    }
+
+    /// zeta_d (ndof,) at configuration (eta, q) for `trajectory` at time `t`; `gamma`
+    /// (ndof,) adds an external null-space velocity.
+    #[pyo3(signature = (eta, q, trajectory, t, kappa_scale = 1.0, gamma = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn resolve<'py>(
+        &mut self,
+        py: Python<'py>,
+        eta: &Bound<'py, PyAny>,
+        q: &Bound<'py, PyAny>,
+        trajectory: &PyTipTrajectory,
+        t: f64,
+        kappa_scale: f64,
+        gamma: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Arr1<'py>> {
+        let e = eta_arg(&self.model, eta, "eta")?;
+        let q = q_arg(&self.model, q, "q")?;
+        let gamma = gamma
+            .map(|g| zeta_arg(&self.model, g, "gamma"))
+            .transpose()?;
+        if !t.is_finite() || !kappa_scale.is_finite() {
+            return Err(PyValueError::new_err("t and kappa_scale must be finite"));
+        }
+        let s = State::from_eta(&e, &q, &vec![0.0; self.model.ndof()]);
+        let rot = s.attitude.to_rotation_matrix().into_inner();
+        let target = trajectory.traj.at(t);
+        let mut z = vec![0.0; self.model.ndof()];
+        self.info = self
+            .resolver
+            .resolve_with(
+                &self.model,
+                &s.position,
+                &rot,
+                &q,
+                &target,
+                kappa_scale,
+                gamma.as_deref(),
+                &mut z,
+            )
+            .map_err(ctl_err)?;
+        Ok(vout(py, &z))
+    }
+
+    /// Task Jacobian J (m, ndof) of the last resolve (earth frame rows `task_rows`).
+    #[getter]
+    fn jacobian<'py>(&self, py: Python<'py>) -> Arr2<'py> {
+        mout(py, self.resolver.jacobian())
+    }
+
+    /// J⁺ (ndof, m) of the last resolve.
+    #[getter]
+    fn pinv<'py>(&self, py: Python<'py>) -> Arr2<'py> {
+        mout(py, self.resolver.pinv())
+    }
+
+    /// I − J⁺J (ndof, ndof) of the last resolve.
+    #[getter]
+    fn projector<'py>(&self, py: Python<'py>) -> Arr2<'py> {
+        let n = self.model.ndof();
+        let mut p = DMatrix::zeros(n, n);
+        self.resolver.projector(&mut p);
+        mout(py, &p)
+    }
+
+    /// ∇J_p (ndof,) of the last resolve.
+    #[getter]
+    fn gradient<'py>(&self, py: Python<'py>) -> Arr1<'py> {
+        vout(py, self.resolver.gradient().as_slice())
+    }
+
+    #[getter]
+    fn task_rows(&self) -> Vec<usize> {
+        self.resolver.task_rows().to_vec()
+    }
+
+    /// What the last resolve saw: j1, j2, j3, task errors, sigma_min, damping.
+    #[getter]
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let i = &self.info;
+        d.set_item("j1", i.index.j1)?;
+        d.set_item("j2", i.index.j2)?;
+        d.set_item("j3", i.index.j3)?;
+        d.set_item("task_position_error", i.task_position_error)?;
+        d.set_item("task_orientation_error", i.task_orientation_error)?;
+        d.set_item("sigma_min", i.sigma_min)?;
+        d.set_item("damping", i.damping)?;
+        Ok(d)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Setup (the paper's parameters) from keywords
+
+/// Every key accepted by `run_paper`, `paper_setup` and `PaperController`.
+pub const SETUP_KEYS: [&str; 31] = [
+    "q0",
+    "kappa",
+    "kappa_ramp",
+    "task_gain",
+    "w1",
+    "w2",
+    "w3",
+    "dls_threshold",
+    "dls_max_damping",
+    "smc_lambda",
+    "smc_k1_rate",
+    "smc_layer_rate",
+    "smc_e_min",
+    "k2_margin",
+    "k2_rule",
+    "control_dt",
+    "physics_substeps",
+    "integrator",
+    "record_every",
+    "hold_duration",
+    "track_move_time",
+    "track_duration",
+    "track_delta",
+    "track_turn",
+    "track_scaling",
+    "payload_mass",
+    "payload_volume",
+    "payload_bound_mass",
+    "payload_bound_volume",
+    "start_offset_eta",
+    "start_offset_q",
+];
+
+fn num(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(PyTypeError::new_err(format!(
+            "{key}: expected a number, got a bool"
+        )));
+    }
+    let x: f64 = v
+        .extract()
+        .map_err(|_| PyTypeError::new_err(format!("{key}: expected a number")))?;
+    if !x.is_finite() {
+        return Err(PyValueError::new_err(format!(
+            "{key}: expected a finite number, got {x}"
+        )));
+    }
+    Ok(x)
+}
+
+fn arr3(key: &str, v: &Bound<'_, PyAny>, what: &str) -> PyResult<[f64; 3]> {
+    let x = vec_arg(v, key, &[3], what)?;
+    Ok([x[0], x[1], x[2]])
+}
+
+fn setup_from(model: &Model, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<PaperSetup> {
+    let mut s = PaperSetup::new(model);
+    let n = model.njoints();
+    let Some(kw) = kwargs else { return Ok(s) };
+    for (k, v) in kw.iter() {
+        let key: String = k.extract()?;
+        let v = &v;
+        match key.as_str() {
+            "q0" => s.q0 = vec_arg(v, "q0", &[n], "initial joint angles, rad")?,
+            "kappa" => s.kappa = num(&key, v)?,
+            "kappa_ramp" => s.kappa_ramp = num(&key, v)?,
+            "task_gain" => s.task_gain = num(&key, v)?,
+            "w1" => {
+                s.proposed_weights.w1 = arr3(&key, v, "diag(W1), 1/m^2")?;
+            }
+            "w2" => s.proposed_weights.w2 = vec_arg(v, "w2", &[n], "diag(W2) per joint")?,
+            "w3" => {
+                let x = vec_arg(v, "w3", &[2], "diag(W3) [roll, pitch], 1/rad^2")?;
+                s.proposed_weights.w3 = [x[0], x[1]];
+            }
+            "dls_threshold" => s.dls.threshold = num(&key, v)?,
+            "dls_max_damping" => s.dls.max_damping = num(&key, v)?,
+            "smc_lambda" => {
+                s.smc.lambda = arr3(&key, v, "Λ for [vehicle linear, angular, joints], 1/s")?
+            }
+            "smc_k1_rate" => {
+                s.smc.k1_rate = arr3(&key, v, "Γ for [vehicle linear, angular, joints], 1/s")?
+            }
+            "smc_layer_rate" => {
+                s.smc.layer_rate =
+                    arr3(&key, v, "layer rate [vehicle linear, angular, joints], 1/s")?
+            }
+            "smc_e_min" => s.smc.e_min = arr3(&key, v, "[m, rad, rad]")?,
+            "k2_margin" => s.smc.k2_margin = num(&key, v)?,
+            "k2_rule" => {
+                let r: String = v
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err("k2_rule: expected a string"))?;
+                s.k2_rule = r
+                    .parse()
+                    .map_err(|e: String| PyValueError::new_err(format!("k2_rule: {e}")))?;
+            }
+            "control_dt" => s.loop_config.control_dt = num(&key, v)?,
+            "physics_substeps" => {
+                s.loop_config.physics_substeps = v.extract().map_err(|_| {
+                    PyTypeError::new_err("physics_substeps: expected an integer >= 1")
+                })?
+            }
+            "integrator" => {
+                let r: String = v
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err("integrator: expected a string"))?;
+                s.loop_config.integrator = r
+                    .parse::<Integrator>()
+                    .map_err(|e| PyValueError::new_err(format!("integrator: {e}")))?;
+            }
+            "record_every" => {
+                s.record_every = v
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err("record_every: expected an integer >= 1"))?
+            }
+            "hold_duration" => s.hold_duration = num(&key, v)?,
+            "track_move_time" => s.track_move_time = num(&key, v)?,
+            "track_duration" => s.track_duration = num(&key, v)?,
+            "track_delta" => s.track_delta = arr3(&key, v, "tool displacement, earth frame, m")?,
+            "track_turn" => s.track_turn = num(&key, v)?,
+            "track_scaling" => {
+                let r: String = v
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err("track_scaling: expected a string"))?;
+                s.track_scaling = scaling_arg(&r)?;
+            }
+            "payload_mass" => s.payload_mass = num(&key, v)?,
+            "payload_volume" => s.payload_volume = num(&key, v)?,
+            "payload_bound_mass" => s.payload_bound.mass = num(&key, v)?,
+            "payload_bound_volume" => s.payload_bound.volume = num(&key, v)?,
+            "start_offset_eta" => {
+                let x = vec_arg(v, "start_offset_eta", &[6], "η offset, m and rad")?;
+                s.start_offset_eta.copy_from_slice(&x);
+            }
+            "start_offset_q" => s.start_offset_q = vec_arg(v, "start_offset_q", &[n], "rad")?,
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "unknown setting `{key}`; expected one of {}",
+                    SETUP_KEYS.join(", ")
+                )))
+            }
+        }
+    }
+    for (f, x, lo) in [
+        ("control_dt", s.loop_config.control_dt, 0.0),
+        ("hold_duration", s.hold_duration, 0.0),
+        ("track_move_time", s.track_move_time, 0.0),
+        ("track_duration", s.track_duration, 0.0),
+    ] {
+        if x <= lo {
+            return Err(PyValueError::new_err(format!("{f}: expected > 0, got {x}")));
+        }
+    }
+    for (f, x) in [
+        ("payload_mass", s.payload_mass),
+        ("payload_volume", s.payload_volume),
+        ("payload_bound_mass", s.payload_bound.mass),
+        ("payload_bound_volume", s.payload_bound.volume),
+    ] {
+        if x < 0.0 {
+            return Err(PyValueError::new_err(format!(
+                "{f}: expected >= 0, got {x}"
+            )));
+        }
+    }
+    if s.loop_config.physics_substeps == 0 || s.record_every == 0 {
+        return Err(PyValueError::new_err(
+            "physics_substeps and record_every: expected integers >= 1",
+        ));
+    }
+    Ok(s)
+}
+
+fn setup_dict<'py>(py: Python<'py>, s: &PaperSetup) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("q0", s.q0.clone())?;
+    d.set_item("kappa", s.kappa)?;
+    d.set_item("kappa_ramp", s.kappa_ramp)?;
+    d.set_item("task_gain", s.task_gain)?;
+    d.set_item("w1", s.proposed_weights.w1.to_vec())?;
+    d.set_item("w2", s.proposed_weights.w2.clone())?;
+    d.set_item("w3", s.proposed_weights.w3.to_vec())?;
+    d.set_item("dls_threshold", s.dls.threshold)?;
+    d.set_item("dls_max_damping", s.dls.max_damping)?;
+    d.set_item("smc_lambda", s.smc.lambda.to_vec())?;
+    d.set_item("smc_k1_rate", s.smc.k1_rate.to_vec())?;
+    d.set_item("smc_layer_rate", s.smc.layer_rate.to_vec())?;
+    d.set_item("smc_e_min", s.smc.e_min.to_vec())?;
+    d.set_item("k2_margin", s.smc.k2_margin)?;
+    d.set_item(
+        "k2_rule",
+        match s.k2_rule {
+            K2Rule::Constant => "constant",
+            K2Rule::Eq34 => "eq34",
+            K2Rule::Eq34Componentwise => "eq34_componentwise",
+        },
+    )?;
+    d.set_item("control_dt", s.loop_config.control_dt)?;
+    d.set_item("physics_substeps", s.loop_config.physics_substeps)?;
+    d.set_item(
+        "integrator",
+        match s.loop_config.integrator {
+            Integrator::Rk4 => "rk4",
+            Integrator::SemiImplicitEuler => "semi_implicit_euler",
+        },
+    )?;
+    d.set_item("record_every", s.record_every)?;
+    d.set_item("hold_duration", s.hold_duration)?;
+    d.set_item("track_move_time", s.track_move_time)?;
+    d.set_item("track_duration", s.track_duration)?;
+    d.set_item("track_delta", s.track_delta.to_vec())?;
+    d.set_item("track_turn", s.track_turn)?;
+    d.set_item(
+        "track_scaling",
+        match s.track_scaling {
+            TimeScaling::Cubic => "cubic",
+            TimeScaling::Quintic => "quintic",
+        },
+    )?;
+    d.set_item("payload_mass", s.payload_mass)?;
+    d.set_item("payload_volume", s.payload_volume)?;
+    d.set_item("payload_bound_mass", s.payload_bound.mass)?;
+    d.set_item("payload_bound_volume", s.payload_bound.volume)?;
+    d.set_item("start_offset_eta", s.start_offset_eta.to_vec())?;
+    d.set_item("start_offset_q", s.start_offset_q.clone())?;
+    Ok(d)
+}
+
+fn method_arg(s: &str) -> PyResult<Method> {
+    s.parse()
+        .map_err(|e: String| PyValueError::new_err(format!("method: {e}")))
+}
+
+fn summary_dict<'py>(py: Python<'py>, s: &Summary) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    macro_rules! put {
+        ($($f:ident),*) => { $( d.set_item(stringify!($f), s.$f.clone())?; )* };
+    }
+    put!(
+        duration,
+        max_abs_pitch,
+        max_abs_pitch_desired,
+        final_pitch,
+        time_pitch_past_20deg,
+        time_joint_past_90deg,
+        joint_min,
+        joint_max,
+        joint_min_desired,
+        joint_max_desired,
+        own_index_max_increase,
+        own_index_start,
+        own_index_end,
+        jp_max_increase,
+        jp_start,
+        jp_end,
+        jp1_start,
+        jp1_end,
+        final_horizontal_offset,
+        tip_rms_after_1s,
+        tip_max_error,
+        tip_final_error,
+        tip_final_angle_error,
+        reference_tip_max_error,
+        reference_tip_max_angle_error,
+        min_sigma,
+        max_dls_damping,
+        thrust_effort,
+        torque_effort,
+        thruster_energy,
+        joint_energy,
+        min_thrust_scale,
+        clipped_steps,
+        lyapunov_increases_outside_ball,
+        time_into_ball,
+        max_ball_ratio_after_entry,
+        max_ball_ratio,
+        max_layer_ratio,
+        final_layer_ratio
+    );
+    Ok(d)
+}
+
+/// Default parameters of the paper reproduction (with `**settings` applied) as a dict.
+#[pyfunction]
+#[pyo3(signature = (preset = "paper-planar", **settings))]
+fn paper_setup<'py>(
+    py: Python<'py>,
+    preset: &str,
+    settings: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let model = Model::preset(preset).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let s = setup_from(&model, settings)?;
+    setup_dict(py, &s)
+}
+
+/// Run one of the paper's simulations (1: hold the tool, 2: the line with the unknown
+/// payload) with `method` ("ik", "han", "proposed", "proposed_h"); returns (trace: dict
+/// of column name → (T,) array, summary: dict). The GIL is released while it runs.
+#[pyfunction]
+#[pyo3(signature = (simulation, method, preset = "paper-planar", **settings))]
+fn run_paper<'py>(
+    py: Python<'py>,
+    simulation: u32,
+    method: &str,
+    preset: &str,
+    settings: Option<&Bound<'py, PyDict>>,
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    let sim = Simulation::from_number(simulation)
+        .map_err(|e| PyValueError::new_err(format!("simulation: {e}")))?;
+    let m = method_arg(method)?;
+    let model = Model::preset(preset).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let setup = setup_from(&model, settings)?;
+    let r = py
+        .detach(|| paper::run(&model, sim, m, &setup))
+        .map_err(ctl_err)?;
+    let trace = PyDict::new(py);
+    for (name, col) in r.trace.names.iter().zip(r.trace.columns.iter()) {
+        trace.set_item(name, vout(py, col))?;
+    }
+    Ok((trace, summary_dict(py, &r.summary)?))
+}
+
+// ---------------------------------------------------------------------------------------
+// Controller as a policy
+
+fn smc_dict<'py>(py: Python<'py>, o: &SmcOutput) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("tau_command", vout(py, o.tau_command.as_slice()))?;
+    d.set_item("tau_applied", vout(py, o.tau_applied.as_slice()))?;
+    d.set_item("thrust", vout(py, o.thrust.as_slice()))?;
+    d.set_item("thrust_scale", o.thrust_scale)?;
+    d.set_item("joints_clipped", o.joints_clipped)?;
+    d.set_item("e", vout(py, o.e.as_slice()))?;
+    d.set_item("e_dot", vout(py, o.e_dot.as_slice()))?;
+    d.set_item("s", vout(py, o.s.as_slice()))?;
+    d.set_item("zeta_r", vout(py, o.zeta_r.as_slice()))?;
+    d.set_item("zeta_r_dot", vout(py, o.zeta_r_dot.as_slice()))?;
+    d.set_item("k2", vout(py, o.k2.as_slice()))?;
+    d.set_item("phi", vout(py, o.phi.as_slice()))?;
+    d.set_item("eq34_bound", o.eq34_bound)?;
+    Ok(d)
+}
+
+/// The sliding-mode controller (paper Eqs. 25–26, 34–35) on a nominal model.
+#[pyclass(name = "SlidingModeController", module = "uvms_gym._core")]
+pub(crate) struct PySmc {
+    model: Model,
+    smc: SlidingModeController,
+    out: SmcOutput,
+}
+
+#[pymethods]
+impl PySmc {
+    /// Gains from the default rates for `control_dt` (SmcTuning::for_control_period);
+    /// `lambda_`, `k1_rate`, `layer_rate`, `k2`, `phi_min` (ndof each) override them.
+    #[new]
+    #[pyo3(signature = (model, control_dt = 1e-3, payload_mass_bound = 0.0, payload_volume_bound = 0.0, k2_rule = "eq34_componentwise", k2_margin = 0.1, lambda_ = None, k1_rate = None, layer_rate = None, k2 = None, phi_min = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: &PyModel,
+        control_dt: f64,
+        payload_mass_bound: f64,
+        payload_volume_bound: f64,
+        k2_rule: &str,
+        k2_margin: f64,
+        lambda_: Option<&Bound<'_, PyAny>>,
+        k1_rate: Option<&Bound<'_, PyAny>>,
+        layer_rate: Option<&Bound<'_, PyAny>>,
+        k2: Option<&Bound<'_, PyAny>>,
+        phi_min: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        if !(control_dt.is_finite() && control_dt > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "control_dt: expected a time step > 0 s, got {control_dt}"
+            )));
+        }
+        let m = model.model.clone();
+        let n = m.ndof();
+        let rule: K2Rule = k2_rule
+            .parse()
+            .map_err(|e: String| PyValueError::new_err(format!("k2_rule: {e}")))?;
+        let mut tuning = SmcTuning::for_control_period(control_dt);
+        tuning.k2_margin = k2_margin;
+        let mut cfg = SmcConfig::from_tuning(
+            &m,
+            &tuning,
+            rule,
+            PayloadBound {
+                mass: payload_mass_bound,
+                volume: payload_volume_bound,
+            },
+        )
+        .map_err(ctl_err)?;
+        let vec_n = |o: Option<&Bound<'_, PyAny>>, f: &str, what: &str, dst: &mut Vec<f64>| {
+            if let Some(o) = o {
+                *dst = vec_arg(o, f, &[n], what)?;
+            }
+            PyResult::Ok(())
+        };
+        vec_n(lambda_, "lambda_", "Λ per DOF, 1/s", &mut cfg.lambda)?;
+        vec_n(k1_rate, "k1_rate", "Γ per DOF, 1/s", &mut cfg.k1_rate)?;
+        vec_n(
+            layer_rate,
+            "layer_rate",
+            "layer rate per DOF, 1/s",
+            &mut cfg.layer_rate,
+        )?;
+        vec_n(k2, "k2", "constant K2 per DOF, N or N m", &mut cfg.k2)?;
+        vec_n(phi_min, "phi_min", "Φ_min per DOF", &mut cfg.phi_min)?;
+        Ok(Self {
+            smc: SlidingModeController::new(&m, cfg).map_err(ctl_err)?,
+            out: SmcOutput::new(&m),
+            model: m,
+        })
+    }
+
+    /// τ (Eq. 25) at plant state (eta, q, zeta) for the desired (eta_d, q_d, zeta_d,
+    /// zeta_dot_d); returns a dict (tau_command, tau_applied, thrust, s, e, phi, k2, ...).
+    #[allow(clippy::too_many_arguments)]
+    fn compute<'py>(
+        &mut self,
+        py: Python<'py>,
+        eta: &Bound<'py, PyAny>,
+        q: &Bound<'py, PyAny>,
+        zeta: &Bound<'py, PyAny>,
+        eta_d: &Bound<'py, PyAny>,
+        q_d: &Bound<'py, PyAny>,
+        zeta_d: &Bound<'py, PyAny>,
+        zeta_dot_d: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let m = &self.model;
+        let st = State::from_eta(
+            &eta_arg(m, eta, "eta")?,
+            &q_arg(m, q, "q")?,
+            &zeta_arg(m, zeta, "zeta")?,
+        );
+        let ed = eta_arg(m, eta_d, "eta_d")?;
+        let mut d = redundancy::DesiredState::new(m);
+        d.position = Vector3::new(ed[0], ed[1], ed[2]);
+        d.attitude = UnitQuaternion::from_euler_angles(ed[3], ed[4], ed[5]);
+        d.q.copy_from_slice(&q_arg(m, q_d, "q_d")?);
+        d.zeta.copy_from_slice(&zeta_arg(m, zeta_d, "zeta_d")?);
+        d.zeta_dot
+            .copy_from_slice(&zeta_arg(m, zeta_dot_d, "zeta_dot_d")?);
+        self.smc
+            .compute(m, &st, &d, &mut self.out)
+            .map_err(ctl_err)?;
+        smc_dict(py, &self.out)
+    }
+
+    /// K1 (ndof, ndof) of the last compute.
+    #[getter]
+    fn k1<'py>(&self, py: Python<'py>) -> Arr2<'py> {
+        mout(py, self.smc.k1())
+    }
+
+    /// The per-DOF gains in use.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = &self.smc.config;
+        let d = PyDict::new(py);
+        d.set_item("lambda", c.lambda.clone())?;
+        d.set_item("k1_rate", c.k1_rate.clone())?;
+        d.set_item("layer_rate", c.layer_rate.clone())?;
+        d.set_item("k2", c.k2.clone())?;
+        d.set_item("phi_min", c.phi_min.clone())?;
+        d.set_item("k2_margin", c.k2_margin)?;
+        d.set_item("payload_mass_bound", c.payload_bound.mass)?;
+        d.set_item("payload_volume_bound", c.payload_bound.volume)?;
+        Ok(d)
+    }
+}
+
+/// The paper's controller as a policy: redundancy resolution → reference → SMC, on the
+/// nominal model (the given model without payload). `act` returns the actuator command
+/// for the plant state and advances the reference by `control_dt`.
+#[pyclass(name = "PaperController", module = "uvms_gym._core")]
+pub(crate) struct PyPaperController {
+    nominal: Model,
+    reference: ReferenceGenerator,
+    smc: SlidingModeController,
+    out: SmcOutput,
+    traj: Option<TipTrajectory>,
+    dt: f64,
+}
+
+#[pymethods]
+impl PyPaperController {
+    #[new]
+    #[pyo3(signature = (model, method = "proposed", **settings))]
+    fn new(model: &PyModel, method: &str, settings: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let nominal = model
+            .model
+            .with_payload(0.0, 0.0)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let setup = setup_from(&nominal, settings)?;
+        let m = method_arg(method)?;
+        let smc = SmcConfig::from_tuning(&nominal, &setup.smc, setup.k2_rule, setup.payload_bound)
+            .map_err(ctl_err)?;
+        Ok(Self {
+            reference: ReferenceGenerator::new(&nominal, setup.resolver(&nominal, m))
+                .map_err(ctl_err)?,
+            smc: SlidingModeController::new(&nominal, smc).map_err(ctl_err)?,
+            out: SmcOutput::new(&nominal),
+            traj: None,
+            dt: setup.loop_config.control_dt,
+            nominal,
+        })
+    }
+
+    /// Start the reference at configuration (eta, q) at time `t0` for `trajectory`.
+    #[pyo3(signature = (eta, q, trajectory, t0 = 0.0))]
+    fn reset(
+        &mut self,
+        eta: &Bound<'_, PyAny>,
+        q: &Bound<'_, PyAny>,
+        trajectory: &PyTipTrajectory,
+        t0: f64,
+    ) -> PyResult<()> {
+        let m = &self.nominal;
+        let st = State::from_eta(
+            &eta_arg(m, eta, "eta")?,
+            &q_arg(m, q, "q")?,
+            &vec![0.0; m.ndof()],
+        );
+        self.traj = Some(trajectory.traj);
+        self.reference
+            .reset(m, &st, &trajectory.traj, t0)
+            .map_err(ctl_err)
+    }
+
+    /// The command for plant state (eta, q, zeta) at the reference's current time; then
+    /// the reference advances by control_dt. Dict as `SlidingModeController.compute`.
+    fn act<'py>(
+        &mut self,
+        py: Python<'py>,
+        eta: &Bound<'py, PyAny>,
+        q: &Bound<'py, PyAny>,
+        zeta: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let Some(traj) = self.traj else {
+            return Err(PyValueError::new_err(
+                "act: call reset(eta, q, trajectory) first",
+            ));
+        };
+        let m = &self.nominal;
+        let st = State::from_eta(
+            &eta_arg(m, eta, "eta")?,
+            &q_arg(m, q, "q")?,
+            &zeta_arg(m, zeta, "zeta")?,
+        );
+        self.smc
+            .compute(m, &st, &self.reference.reference.desired, &mut self.out)
+            .map_err(ctl_err)?;
+        let d = smc_dict(py, &self.out)?;
+        self.reference.advance(m, &traj, self.dt).map_err(ctl_err)?;
+        Ok(d)
+    }
+
+    /// The current reference: t, eta_d (6,), q_d, zeta_d, zeta_dot_d, and the index terms.
+    #[getter]
+    fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let r = &self.reference.reference;
+        let d = PyDict::new(py);
+        d.set_item("t", r.t)?;
+        d.set_item("eta_d", r.desired.eta().to_vec())?;
+        d.set_item("q_d", vout(py, r.desired.q.as_slice()))?;
+        d.set_item("zeta_d", vout(py, r.desired.zeta.as_slice()))?;
+        d.set_item("zeta_dot_d", vout(py, r.desired.zeta_dot.as_slice()))?;
+        d.set_item("j1", r.info.index.j1)?;
+        d.set_item("j2", r.info.index.j2)?;
+        d.set_item("j3", r.info.index.j3)?;
+        d.set_item("task_position_error", r.info.task_position_error)?;
+        Ok(d)
+    }
+
+    #[getter]
+    fn control_dt(&self) -> f64 {
+        self.dt
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyTipTrajectory>()?;
+    m.add_class::<PyPerformanceIndex>()?;
+    m.add_class::<PyResolver>()?;
+    m.add_class::<PySmc>()?;
+    m.add_class::<PyPaperController>()?;
+    m.add_function(wrap_pyfunction!(center_jacobians, m)?)?;
+    m.add_function(wrap_pyfunction!(euler_rate_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(paper_setup, m)?)?;
+    m.add_function(wrap_pyfunction!(run_paper, m)?)?;
+    m.add("PAPER_SETUP_KEYS", SETUP_KEYS.to_vec())?;
+    m.add(
+        "PAPER_METHODS",
+        Method::ALL.iter().map(|m| m.name()).collect::<Vec<_>>(),
+    )?;
+    Ok(())
+}
