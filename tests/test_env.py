@@ -24,20 +24,22 @@ def actions_for(space: gym.spaces.Box, steps: int, seed: int = 0) -> list[np.nda
     return [rng.uniform(-0.4, 0.4, space.shape).astype(np.float32) for _ in range(steps)]
 
 
+@pytest.mark.parametrize("action_mode", ["torque", "residual", "nullspace"])
 @pytest.mark.parametrize("render_mode", [None, "rgb_array", "human"])
 @pytest.mark.parametrize("env_id", ["UVMS-v0", "UVMS6DOF-v0"])
-def test_gymnasium_env_checker(env_id, render_mode):
-    env = gym.make(env_id, render_mode=render_mode)
+def test_gymnasium_env_checker(env_id, render_mode, action_mode):
+    env = gym.make(env_id, render_mode=render_mode, action_mode=action_mode, episode_seconds=0.2)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the checker's warnings are failures here
         check_env(env.unwrapped, skip_render_check=render_mode is None)
     env.close()
 
 
-def test_sb3_env_checker():
+@pytest.mark.parametrize("action_mode", ["torque", "residual", "nullspace"])
+def test_sb3_env_checker(action_mode):
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    env = gym.make("UVMS-v0")
+    env = gym.make("UVMS-v0", action_mode=action_mode, episode_seconds=0.2)
     sb3_check_env(env.unwrapped, warn=True)
 
 
@@ -91,13 +93,16 @@ def test_native_vector_env_equals_sync_vector_env(mode):
     assert ended >= n  # every env finished at least one episode
 
 
-def trajectory(num_envs: int, num_threads: int, steps: int = 30) -> np.ndarray:
-    env = UVMSVectorEnv(num_envs, num_threads=num_threads, obs_noise=0.01, **SHORT)
+def trajectory(num_envs: int, num_threads: int, steps: int = 30, mode="torque") -> np.ndarray:
+    env = UVMSVectorEnv(
+        num_envs, num_threads=num_threads, obs_noise=0.01, action_mode=mode, **SHORT
+    )
     obs, _ = env.reset(seed=11)
     out = [obs[:2]]
     for k in range(steps):
         rng = np.random.default_rng(k)
         a = rng.uniform(-0.3, 0.3, (num_envs, env.single_action_space.shape[0]))
+        a[:, :] *= 0.2 if mode != "torque" else 1.0
         a[:2] = np.float32(0.2 * np.sin(k + np.arange(2)[:, None]))
         obs, reward, *_ = env.step(a.astype(np.float32))
         out.append(obs[:2])
@@ -109,6 +114,9 @@ def test_same_seed_same_trajectory_for_any_batch_size_and_threads():
     ref = trajectory(2, 1)
     for n, threads in [(2, 2), (5, 1), (64, 2)]:
         np.testing.assert_array_equal(trajectory(n, threads), ref)
+    for mode in ("residual", "nullspace"):
+        ref = trajectory(2, 1, 12, mode)
+        np.testing.assert_array_equal(trajectory(16, 2, 12, mode), ref)
 
 
 def test_reset_mask_resets_only_masked_envs():
@@ -142,6 +150,7 @@ def test_reward_terms_recomputed_from_the_state(env_id):
     obs, _ = env.reset(seed=5)
     nt = base.nthrusters
     for k, a in enumerate(actions_for(env.action_space, 12, seed=2)):
+        qdot_before = env.batch.env_state(0)[2][len(base.free_dofs) :]
         obs, reward, terminated, truncated, info = env.step(a)
         eta, q, zeta, t = env.batch.env_state(0)
         ep = env.batch.episode(0)
@@ -168,7 +177,9 @@ def test_reward_terms_recomputed_from_the_state(env_id):
         torque = a64[nt:] * base.max_torques
         qdot = zeta[len(base.free_dofs) :]
         power = np.sum(np.abs(thrust) ** 1.5 / np.sqrt(2 * base.water_density * areas))
-        energy = 0.02 * (power + np.sum(np.abs(torque * qdot)))
+        # Joint power by the trapezoid rule over the step (rates at both ends).
+        joints = 0.5 * (np.sum(np.abs(torque * qdot_before)) + np.sum(np.abs(torque * qdot)))
+        energy = 0.02 * (power + joints)
         expected = {
             "tip_error": e_p,
             "orientation_error": e_r,
@@ -377,3 +388,82 @@ def test_buffer_misuse_raises_value_error():
         UVMSVectorEnv(2, num_threads=-1)
     with pytest.raises(TypeError, match="substeps: expected an integer >= 1"):
         UVMSVectorEnv(2, substeps=True)
+
+
+PAPER_TASK = {
+    "dx_range": [3.0, 3.0],
+    "dz_range": [2.0, 2.0],
+    "dpitch_range": [np.radians(20.0)] * 2,
+    "duration_range": [6.0, 6.0],
+    "payload_range": [10.0, 10.0],
+}
+
+
+def tip_errors(env, steps, policy=None):
+    from uvms_gym.policies import SMCPolicy
+
+    policy = policy or SMCPolicy(env)
+    obs, _ = env.reset(seed=3)
+    errors = []
+    for _ in range(steps):
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        assert not terminated, info
+        errors.append(info["tip_error"])
+    return np.array(errors)
+
+
+def test_residual_mode_zero_action_is_the_paper_controller():
+    """The paper's task with the unknown 10 kg object: the SMC (2 ms inner loop) tracks."""
+    env = gym.make("UVMS-v0", action_mode="residual", **PAPER_TASK).unwrapped
+    e = tip_errors(env, 500)
+    assert np.sqrt(np.mean(e[50:] ** 2)) < 0.02 and e[-1] < 0.01
+
+
+def test_controller_run_is_accurate_at_the_default_physics_step():
+    """Under the SMC, the default physics (one RK4 step per 2 ms controller period) keeps
+    the tip within 1 mm of a 1 ms-step RK4 run over 10 s."""
+    runs = []
+    for substeps in (1, 2):
+        env = gym.make(
+            "UVMS-v0", action_mode="residual", controller_substeps=substeps, **PAPER_TASK
+        ).unwrapped
+        env.reset(seed=3)
+        tips = []
+        for _ in range(500):
+            env.step(np.zeros(7, np.float32))
+            eta, q, _, _ = env.batch.env_state(0)
+            tips.append(env.model.with_payload(10.0, 0.002).end_effector(eta, q)[0])
+        runs.append(np.array(tips))
+    assert np.linalg.norm(runs[0] - runs[1], axis=1).max() < 1e-3
+
+
+def test_nullspace_actions_move_the_arm_not_the_tip():
+    task = dict(PAPER_TASK, payload_range=[0.0, 0.0])
+    zero = gym.make("UVMS-v0", action_mode="nullspace", **task).unwrapped
+    moved = gym.make("UVMS-v0", action_mode="nullspace", **task).unwrapped
+    zero.reset(seed=1)
+    moved.reset(seed=1)
+    gamma = np.zeros(6, np.float32)
+    gamma[3] = 0.6  # joint 1 rate in the null space
+    for _ in range(100):
+        _, _, _, _, i0 = zero.step(np.zeros(6, np.float32))
+        _, _, _, _, i1 = moved.step(gamma)
+        assert i1["tip_error"] < 0.01
+    q0 = zero.batch.env_state(0)[1]
+    q1 = moved.batch.env_state(0)[1]
+    assert np.abs(q1 - q0).max() > 0.05  # the arm took another configuration
+
+
+def test_smc_policy_in_torque_mode_is_stable():
+    from uvms_gym.policies import SMCPolicy
+
+    env = gym.make("UVMS-v0", controller=True, **dict(PAPER_TASK, payload_range=[0.0, 0.0]))
+    policy = SMCPolicy(env)
+    obs, _ = env.reset(seed=3)
+    action, _ = policy.predict(obs)
+    assert action.shape == (7,) and np.all(np.abs(action) <= 1) and np.any(action != 0)
+    e = tip_errors(env.unwrapped, 500, policy)
+    assert e.max() < 0.3  # bounded: the controller held for 20 ms needs scaled-down gains
+    with pytest.raises(ValueError, match="controller=True"):
+        SMCPolicy(gym.make("UVMS-v0")).predict(np.zeros(29))

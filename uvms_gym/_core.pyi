@@ -322,3 +322,82 @@ def run_paper(
     """Run Simulation 1 (hold the tool) or 2 (the line with the unknown 10 kg object) with
     `method` natively (GIL released). Returns (trace: column -> (T,) array, every
     `record_every` control steps; summary: metrics over every control step)."""
+
+# ---- Batch (UVMS-v0 environments) ---------------------------------------------------------
+
+TASK_KEYS: list[str]
+INFO_FIELDS: list[str]
+
+class Batch:
+    """N native UVMS-v0 environments (docs/env.md). Use it through
+    ``uvms_gym.vector_env.UVMSVectorEnv``; the buffers below are (N, ...) C-contiguous
+    arrays that the step writes into (GIL released)."""
+
+    def __init__(
+        self,
+        model: Model,
+        num_envs: int,
+        num_threads: int | None = None,
+        autoreset: str = "next_step",
+        **task: object,
+    ) -> None:
+        """``autoreset`` "next_step" or "same_step"; ``task``: any of TASK_KEYS."""
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def num_threads(self) -> int: ...
+    @property
+    def control_dt(self) -> float: ...
+    @property
+    def max_steps(self) -> int: ...
+    @property
+    def action_mode(self) -> str: ...
+    @property
+    def obs_layout(self) -> list[tuple[str, int, int]]:
+        """(block name, start index, length) of the observation."""
+    @property
+    def obs_bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]: ...
+    @property
+    def info_fields(self) -> list[str]: ...
+    @property
+    def model(self) -> Model: ...
+    def reset(
+        self,
+        obs: NDArray[np.float32],
+        info: F64,
+        seeds: list[int | None] | None = None,
+        mask: NDArray[np.bool_] | None = None,
+    ) -> None:
+        """Reset all (or the masked) envs, reseeding env i with seeds[i] when given."""
+    def step(
+        self,
+        actions: NDArray[np.float32],
+        obs: NDArray[np.float32],
+        reward: F64,
+        terminated: NDArray[np.bool_],
+        truncated: NDArray[np.bool_],
+        info: F64,
+        final_obs: NDArray[np.float32],
+        final_info: F64,
+        ended: NDArray[np.bool_],
+    ) -> None:
+        """One step of every env; ValueError (nothing changed) on bad shapes or NaN."""
+    def bench_native(self, steps: int) -> float:
+        """Seconds to step ``steps`` times with zero actions from Rust alone."""
+    def controller_actions(self, out: NDArray[np.float32]) -> None:
+        """The paper's controller as torque-mode actions (needs controller=True)."""
+    def env_state(self, i: int) -> tuple[F64, F64, F64, float]:
+        """(eta (6,), q (n,), zeta (ndof,), time s) of env i."""
+    def episode(self, i: int) -> dict[str, object]:
+        """Start pose, offsets, duration and payload of env i's episode."""
+    def payload(self, i: int) -> float: ...
+    def thrust(self, i: int) -> F64:
+        """(k,) thrusts applied in env i's last step, N."""
+    def frames(self, i: int) -> F64:
+        """(nbodies + 1, 4, 4) earth-frame frames of env i (vehicle, links, tool)."""
+    def tip_path(self, i: int) -> F64:
+        """(3, 3): start, goal and current desired tip position of env i, m."""

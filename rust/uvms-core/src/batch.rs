@@ -4,13 +4,23 @@
 //! Determinism: environment `i` draws only from its own random stream (seeded by the
 //! caller, Gymnasium-style `seed + i`), and its computation never reads another
 //! environment, so its trajectory does not depend on the batch size or thread count.
-//! A diverging environment (non-finite state, failed dynamics, runaway speed) is restored
-//! to its last finite state, flagged `diverged` and terminated; the others go on.
+//! A diverging environment (non-finite state, failed dynamics) is restored to its last
+//! finite state, flagged `diverged` and terminated; the others go on.
+//!
+//! In the `residual` and `nullspace` action modes every environment carries the paper's
+//! controller ([`ClosedLoop`]: redundancy resolution, reference, SMC), which runs as an
+//! inner loop at `controller_dt` inside each control step; it plans and controls with the
+//! nominal model (it does not know the payload).
 
+use crate::control::{ClosedLoop, LoopConfig};
+use crate::energy::EnergyMeter;
 use crate::integrate::{Integrator, State, Stepper};
 use crate::kinematics;
 use crate::model::Model;
-use crate::task::{self, ActionMode, TaskConfig, TipLine, INFO_FIELDS};
+use crate::paper::{Method, PaperSetup};
+use crate::smc::{K2Rule, PayloadBound, SmcConfig, SmcTuning};
+use crate::task::{self, ActionMode, TaskConfig, INFO_FIELDS};
+use crate::trajectory::{rotation_vector, TimeScaling, TipTarget, TipTrajectory};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -35,7 +45,7 @@ pub const NINFO: usize = INFO_FIELDS.len();
 struct Meta {
     time: f64,
     steps: u64,
-    line: TipLine,
+    line: TipTrajectory,
     rng: Pcg64Mcg,
     needs_reset: bool,
     payload: f64,
@@ -60,6 +70,7 @@ struct Worker {
     tau: Vec<f64>,
     thrust: Vec<f64>,
     tau_v: Vec<f64>,
+    qdot0: Vec<f64>,
 }
 
 impl Worker {
@@ -71,6 +82,7 @@ impl Worker {
             tau: vec![0.0; model.ndof()],
             thrust: vec![0.0; model.thrusters.len()],
             tau_v: vec![0.0; model.nfree_vehicle()],
+            qdot0: vec![0.0; model.njoints()],
         }
     }
 }
@@ -88,6 +100,7 @@ struct Slots<'a> {
     zeta: &'a mut [f64],
     prev_action: &'a mut [f64],
     thrust: &'a mut [f64],
+    controller: &'a mut Option<ClosedLoop>,
     meta: &'a mut Meta,
 }
 
@@ -106,6 +119,8 @@ struct Arrays {
     prev_action: Vec<f64>,
     /// (N, k) thrusts applied in the last step, N.
     thrust: Vec<f64>,
+    /// The paper's controller per environment (controller modes only).
+    controllers: Vec<Option<ClosedLoop>>,
     meta: Vec<Meta>,
 }
 
@@ -126,19 +141,26 @@ impl Arrays {
             .zip(self.zeta.chunks_mut(nd))
             .zip(self.prev_action.chunks_mut(na))
             .zip(self.thrust.chunks_mut(nt))
+            .zip(self.controllers.iter_mut())
             .zip(self.meta.iter_mut())
             .map(
-                |(((((((model, pos), att), q), zeta), prev_action), thrust), meta)| EnvMut {
-                    model,
-                    slots: Slots {
-                        pos,
-                        att,
-                        q,
-                        zeta,
-                        prev_action,
-                        thrust,
-                        meta,
-                    },
+                |(
+                    (((((((model, pos), att), q), zeta), prev_action), thrust), controller),
+                    meta,
+                )| {
+                    EnvMut {
+                        model,
+                        slots: Slots {
+                            pos,
+                            att,
+                            q,
+                            zeta,
+                            prev_action,
+                            thrust,
+                            controller,
+                            meta,
+                        },
+                    }
                 },
             )
     }
@@ -159,11 +181,12 @@ impl Arrays {
             self.zeta.par_chunks_mut(nd),
             self.prev_action.par_chunks_mut(na),
             self.thrust.par_chunks_mut(nt),
+            self.controllers.par_iter_mut(),
             self.meta.par_iter_mut(),
         )
             .into_par_iter()
             .map(
-                |(model, pos, att, q, zeta, prev_action, thrust, meta)| EnvMut {
+                |(model, pos, att, q, zeta, prev_action, thrust, controller, meta)| EnvMut {
                     model,
                     slots: Slots {
                         pos,
@@ -172,6 +195,7 @@ impl Arrays {
                         zeta,
                         prev_action,
                         thrust,
+                        controller,
                         meta,
                     },
                 },
@@ -243,12 +267,7 @@ impl Batch {
                 model.spec.name
             ));
         }
-        if cfg.action_mode != ActionMode::Torque {
-            return Err(format!(
-                "action_mode {:?} is not available yet (it needs the paper's controller)",
-                cfg.action_mode
-            ));
-        }
+
         let threads = if num_threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         } else {
@@ -259,7 +278,13 @@ impl Batch {
             .build()
             .map_err(|e| format!("num_threads: {e}"))?;
         let (n, nd) = (model.njoints(), model.ndof());
-        let action_dim = model.thrusters.len() + n;
+        let action_dim = cfg.action_dim(&model);
+        let controllers = if cfg.uses_controller() {
+            let c = controller(&model, &cfg).map_err(|e| format!("controller: {e}"))?;
+            vec![Some(c); num_envs]
+        } else {
+            vec![None; num_envs]
+        };
         let obs_dim = task::obs_layout(&model, action_dim)
             .last()
             .map_or(0, |(_, at, len)| at + len);
@@ -267,12 +292,7 @@ impl Batch {
         let meta = Meta {
             time: 0.0,
             steps: 0,
-            line: TipLine {
-                start: crate::spatial::Pose::identity(),
-                dp: Vector3::zeros(),
-                dr: Vector3::zeros(),
-                duration: 1.0,
-            },
+            line: TipTrajectory::hold(crate::spatial::Pose::identity()),
             rng: Pcg64Mcg::seed_from_u64(0),
             needs_reset: true,
             payload: 0.0,
@@ -293,6 +313,7 @@ impl Batch {
                 zeta: vec![0.0; nd * num_envs],
                 prev_action: vec![0.0; action_dim * num_envs],
                 thrust: vec![0.0; model.thrusters.len() * num_envs],
+                controllers,
                 meta,
             },
             base: model,
@@ -329,7 +350,7 @@ impl Batch {
     }
 
     /// The state of environment `i`: (η (6), q (n), ζ (ndof), time s, tip line).
-    pub fn env_state(&self, i: usize) -> (State, f64, TipLine) {
+    pub fn env_state(&self, i: usize) -> (State, f64, TipTrajectory) {
         let (n, nd) = (self.base.njoints(), self.base.ndof());
         let ar = &self.arrays;
         let a = &ar.att[4 * i..4 * i + 4];
@@ -518,6 +539,62 @@ impl Batch {
 }
 
 impl Batch {
+    /// The paper's controller's command at every environment's current state as `torque`
+    /// mode actions ((N, action_dim) row-major, in [−1, 1]): thrusts over their limits and
+    /// joint torques over theirs. Needs the controller (`controller` or a controller mode).
+    pub fn controller_actions(&mut self, out: &mut [f32]) -> Result<(), String> {
+        let (n, na) = (self.num_envs(), self.action_dim);
+        if self.cfg.action_mode != ActionMode::Torque {
+            return Err(
+                "controller actions are torque-mode actions; in the residual and \
+                nullspace modes the controller already acts (use zero actions)"
+                    .into(),
+            );
+        }
+        if !self.cfg.controller {
+            return Err(
+                "controller actions need the environments made with controller=True".into(),
+            );
+        }
+        if out.len() != n * na {
+            return Err(format!("out: expected {} values", n * na));
+        }
+        let workers = &self.workers;
+        let base = &self.base;
+        let (nj, nd, nt) = (base.njoints(), base.ndof(), base.thrusters.len());
+        let envs = self.arrays.views(nj, nd, na, nt);
+        self.pool.install(|| {
+            envs.zip(out.par_chunks_mut(na)).for_each(|(env, row)| {
+                let mut w = lock(workers);
+                load(&mut w, &env.slots);
+                row.fill(0.0);
+                let Some(cl) = env.slots.controller.as_mut() else {
+                    return;
+                };
+                if cl.control(base, &w.state).is_err() {
+                    return;
+                }
+                let model: &Model = &*env.model;
+                let nf = model.nfree_vehicle();
+                for (j, t) in model.thrusters.list.iter().enumerate() {
+                    let f = cl.out.thrust[j];
+                    let a = if f >= 0.0 {
+                        f / t.max_thrust
+                    } else {
+                        -f / t.min_thrust
+                    };
+                    row[j] = a.clamp(-1.0, 1.0) as f32;
+                }
+                let k = model.thrusters.len();
+                for (i, j) in model.joints.iter().enumerate() {
+                    row[k + i] =
+                        (cl.out.tau_applied[nf + i] / j.max_torque).clamp(-1.0, 1.0) as f32;
+                }
+            });
+        });
+        Ok(())
+    }
+
     /// Step the batch `steps` times with zero actions entirely in Rust (buffers allocated
     /// once here); returns the seconds spent stepping. The "Rust alone" throughput figure.
     pub fn bench(&mut self, steps: usize) -> f64 {
@@ -587,16 +664,62 @@ fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_
         env.slots.q,
     );
     let start = kinematics::end_effector(env.model, &w.stepper.data);
-    env.slots.meta.line = TipLine {
-        start,
-        dp: draw.dp,
-        dr: Vector3::new(0.0, draw.dpitch, 0.0),
-        duration: draw.duration,
-    };
+    let turn = Vector3::new(0.0, draw.dpitch, 0.0);
+    env.slots.meta.line =
+        TipTrajectory::line_by(start, draw.dp, turn, 0.0, draw.duration, TimeScaling::Cubic)
+            .unwrap_or(TipTrajectory::hold(start));
     env.slots.meta.time = 0.0;
     env.slots.meta.steps = 0;
     env.slots.meta.payload = draw.variation.payload_mass;
     env.slots.meta.needs_reset = false;
+    if let Some(cl) = env.slots.controller.as_mut() {
+        // A new episode: no null-space action yet (γ of the last episode must not leak).
+        cl.reference.gamma.fill(0.0);
+        // The reference starts at the plant's start (at rest); a failure here can only come
+        // from a degenerate model and leaves the controller idle (its output zero).
+        if cl.reset(base, &w.state, &env.slots.meta.line, 0.0).is_err() {
+            cl.out.tau_applied.fill(0.0);
+        }
+    }
+}
+
+/// The paper's controller for the batch: the proposed index (Eq. 23) with the paper
+/// reproduction's weights and gains (`PaperSetup`), K2 from Eq. 34 for the largest payload
+/// of the task, at `controller_dt` (the default tuning; scaled by
+/// `SmcTuning::for_control_period` when `controller_dt` > 2 ms) — or, in `torque` mode with
+/// `controller`, at the control period itself.
+fn controller(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, String> {
+    let nominal = model.with_payload(0.0, 0.0).map_err(|e| e.to_string())?;
+    let setup = PaperSetup::new(&nominal);
+    let dt = if cfg.action_mode == ActionMode::Torque {
+        cfg.control_dt
+    } else {
+        cfg.controller_dt
+    };
+    let bound = PayloadBound {
+        mass: cfg.payload_range[1],
+        volume: 0.0,
+    };
+    let smc = SmcConfig::from_tuning(
+        &nominal,
+        &SmcTuning::for_control_period(dt),
+        K2Rule::Eq34Componentwise,
+        bound,
+    )
+    .map_err(|e| e.to_string())?;
+    let loop_config = LoopConfig {
+        control_dt: dt,
+        physics_substeps: cfg.controller_substeps,
+        integrator: Integrator::Rk4,
+    };
+    ClosedLoop::new(
+        model,
+        &nominal,
+        setup.resolver(&nominal, Method::Proposed),
+        smc,
+        loop_config,
+    )
+    .map_err(|e| e.to_string())
 }
 
 /// Scale a clipped action in [−1, 1] to thrusts (N) and joint torques (N·m).
@@ -637,32 +760,28 @@ fn step_env(
         return;
     }
     load(w, &env.slots);
-    let model: &Model = &*env.model;
-    let nf = model.nfree_vehicle();
-    let Worker {
-        thrust, tau, tau_v, ..
-    } = w;
-    scale_action(model, act, thrust, &mut tau[nf..]);
-    model.thrusters.wrench(thrust, tau_v);
-    tau[..nf].copy_from_slice(tau_v);
-    env.slots.thrust.copy_from_slice(thrust);
     for (p, a) in env.slots.prev_action.iter_mut().zip(act) {
         *p = (*a as f64).clamp(-1.0, 1.0);
     }
     w.backup.copy_from(&w.state);
-    let integrated = w
-        .stepper
-        .advance(
-            model,
-            &mut w.state,
-            &w.tau,
-            cfg.control_dt,
-            cfg.substeps,
-            Integrator::Rk4,
-        )
-        .is_ok();
+    let model: &Model = &*env.model;
+    let line = env.slots.meta.line;
+    let (integrated, energy) = match env.slots.controller.as_mut() {
+        Some(cl) if cfg.action_mode != ActionMode::Torque => {
+            controlled_step(sh, w, model, cl, &line, act, env.slots.thrust)
+        }
+        cl => {
+            let r = torque_step(cfg, w, model, act, env.slots.thrust);
+            if let (Some(cl), true) = (cl, r.0) {
+                // Keep the SMC policy's reference in step with the plant.
+                let _ = cl.reference.advance(sh.base, &line, cfg.control_dt);
+            }
+            r
+        }
+    };
     // A numerical failure keeps the last finite state; a speed beyond the limit is real
     // motion: the state is kept and the episode ends.
+    let integrated = integrated && w.state.is_finite();
     let flags = Flags {
         diverged: !integrated,
         speed_exceeded: integrated && w.state.zeta.iter().any(|z| z.abs() > cfg.max_speed),
@@ -673,12 +792,7 @@ fn step_env(
     store(w, &mut env.slots);
     env.slots.meta.time += cfg.control_dt;
     env.slots.meta.steps += 1;
-    // Energy of this step: the one actuator energy model (thrusters: actuator disk; joints:
-    // |τ q̇|), times the control period.
-    let qd = &w.state.zeta.as_slice()[nf..];
-    let joint_power: f64 = w.tau[nf..].iter().zip(qd).map(|(t, v)| (t * v).abs()).sum();
-    let energy =
-        cfg.control_dt * (model.thrusters.ideal_power(&w.thrust, model.env.rho) + joint_power);
+    let energy = if flags.diverged { 0.0 } else { energy };
     let reward = observe(sh, w, env, row.obs, row.info, energy, flags);
     *row.reward = reward;
     let tip_error = row.info[0];
@@ -703,6 +817,105 @@ fn step_env(
             }
         }
     }
+}
+
+/// `torque` mode: the action is the actuator command, held for the control step. Returns
+/// (integrated, actuator energy J).
+fn torque_step(
+    cfg: &TaskConfig,
+    w: &mut Worker,
+    model: &Model,
+    act: &[f32],
+    thrust_out: &mut [f64],
+) -> (bool, f64) {
+    let nf = model.nfree_vehicle();
+    let Worker {
+        thrust,
+        tau,
+        tau_v,
+        qdot0,
+        ..
+    } = w;
+    scale_action(model, act, thrust, &mut tau[nf..]);
+    model.thrusters.wrench(thrust, tau_v);
+    tau[..nf].copy_from_slice(tau_v);
+    thrust_out.copy_from_slice(thrust);
+    qdot0.copy_from_slice(&w.state.zeta.as_slice()[nf..]);
+    let ok = w
+        .stepper
+        .advance(
+            model,
+            &mut w.state,
+            &w.tau,
+            cfg.control_dt,
+            cfg.substeps,
+            Integrator::Rk4,
+        )
+        .is_ok();
+    let mut meter = EnergyMeter::default();
+    let qdot1 = &w.state.zeta.as_slice()[nf..];
+    meter.accumulate(
+        model,
+        &w.thrust,
+        &w.tau[nf..],
+        &w.qdot0,
+        qdot1,
+        cfg.control_dt,
+    );
+    (ok, meter.total_energy())
+}
+
+/// `residual` / `nullspace` modes: the paper's controller runs `inner_steps` periods of
+/// `controller_dt`; the residual action is added to its thrusts and torques (then each is
+/// clipped to its limit), the null-space action is its external γ. Returns (integrated,
+/// actuator energy J).
+fn controlled_step(
+    sh: &Shared<'_>,
+    w: &mut Worker,
+    model: &Model,
+    cl: &mut ClosedLoop,
+    line: &TipTrajectory,
+    act: &[f32],
+    thrust_out: &mut [f64],
+) -> (bool, f64) {
+    let cfg = sh.cfg;
+    let nf = model.nfree_vehicle();
+    let k = model.thrusters.len();
+    if cfg.action_mode == ActionMode::Nullspace {
+        for (g, a) in cl.reference.gamma.iter_mut().zip(act) {
+            *g = (*a as f64).clamp(-1.0, 1.0) * cfg.nullspace_scale;
+        }
+    }
+    let e0 = cl.energy.total_energy();
+    let mut ok = true;
+    for _ in 0..cfg.inner_steps() {
+        if cl.control(sh.base, &w.state).is_err() {
+            ok = false;
+            break;
+        }
+        if cfg.action_mode == ActionMode::Residual {
+            let Worker { thrust, tau, .. } = w;
+            scale_action(model, act, thrust, &mut tau[nf..]);
+            for (j, t) in model.thrusters.list.iter().enumerate() {
+                let f = cl.out.thrust[j] + cfg.residual_scale * thrust[j];
+                cl.out.thrust[j] = f.clamp(t.min_thrust, t.max_thrust);
+            }
+            for (i, j) in model.joints.iter().enumerate() {
+                let m = cl.out.tau_applied[nf + i] + cfg.residual_scale * tau[nf + i];
+                cl.out.tau_applied[nf + i] = m.clamp(-j.max_torque, j.max_torque);
+            }
+            model.thrusters.wrench(
+                cl.out.thrust.as_slice(),
+                &mut cl.out.tau_applied.as_mut_slice()[..nf],
+            );
+        }
+        if cl.advance(model, sh.base, &mut w.state, line).is_err() {
+            ok = false;
+            break;
+        }
+    }
+    thrust_out.copy_from_slice(&cl.out.thrust.as_slice()[..k]);
+    (ok, cl.energy.total_energy() - e0)
 }
 
 /// Why a step may end an episode besides the task's own conditions.
@@ -733,9 +946,11 @@ fn observe(
     let rot = s.attitude.to_rotation_matrix().into_inner();
     kinematics::update(model, data, &s.position, &rot, s.q.as_slice());
     let tip = kinematics::end_effector(model, data);
-    let target = env.slots.meta.line.at(env.slots.meta.time);
-    let ep = target.pose.pos - tip.pos;
-    let er = task::rotation_error(&target.pose.rot, &tip.rot);
+    let mut target = TipTarget::at_rest(&tip);
+    env.slots.meta.line.sample(env.slots.meta.time, &mut target);
+    let ep = target.position - tip.pos;
+    let er = rotation_vector(&(target.rotation * tip.rot.transpose()));
+    let twist = target.twist();
     let (cg, cb) = kinematics::centers(model, data);
     let d = cg - cb;
     // The observed CG–CB offset is the nominal model's (the payload is not observed);
@@ -782,9 +997,9 @@ fn observe(
         put(e6[i], false, rng);
     }
     for &i in &model.free_vehicle {
-        put(target.velocity[i], false, rng);
+        put(twist[i], false, rng);
     }
-    let phase = (env.slots.meta.time / env.slots.meta.line.duration).clamp(0.0, 1.0);
+    let phase = (env.slots.meta.time / env.slots.meta.line.end_time().max(1e-9)).clamp(0.0, 1.0);
     put(phase, false, rng);
     for k in 0..3 {
         put(d_obs[k], false, rng);

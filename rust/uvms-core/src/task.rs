@@ -7,8 +7,7 @@
 //! environments in parallel.
 
 use crate::model::{Model, Variation};
-use crate::spatial::Pose;
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::Vector3;
 use rand::RngExt;
 use rand_pcg::Pcg64Mcg;
 
@@ -87,8 +86,17 @@ pub struct TaskConfig {
     pub orientation_scale: f64,
     /// Termination: tip position error beyond this, m.
     pub max_tip_error: f64,
-    /// Termination (divergence): any |ζ| component beyond this, SI.
+    /// Termination: any |ζ| component beyond this, SI.
     pub max_speed: f64,
+    /// Period of the paper's controller (SMC + redundancy resolution) inside one control
+    /// step in the `residual` and `nullspace` modes, s: it needs ≤ 2 ms (see
+    /// `docs/paper-reproduction.md`), so it runs as an inner loop.
+    pub controller_dt: f64,
+    /// RK4 physics steps per controller period in those modes.
+    pub controller_substeps: usize,
+    /// Keep the controller's reference in `torque` mode too, so that the SMC policy can
+    /// act (its action is then held for a whole control step).
+    pub controller: bool,
 }
 
 impl Default for TaskConfig {
@@ -120,6 +128,9 @@ impl Default for TaskConfig {
             orientation_scale: 0.3,
             max_tip_error: 2.0,
             max_speed: 20.0,
+            controller_dt: 0.002,
+            controller_substeps: 1,
+            controller: false,
         }
     }
 }
@@ -186,58 +197,41 @@ impl TaskConfig {
         }
         pos("max_tip_error", self.max_tip_error)?;
         pos("max_speed", self.max_speed)?;
+        pos("controller_dt", self.controller_dt)?;
+        if self.controller_substeps == 0 {
+            return Err("controller_substeps: expected an integer >= 1".into());
+        }
+        let inner = self.control_dt / self.controller_dt;
+        if (inner - inner.round()).abs() > 1e-9 * inner || inner.round() < 1.0 {
+            return Err(format!(
+                "controller_dt: expected control_dt / controller_dt to be a whole number >= 1, got {inner}"
+            ));
+        }
         Ok(())
+    }
+
+    /// Controller periods per control step.
+    pub fn inner_steps(&self) -> usize {
+        (self.control_dt / self.controller_dt).round().max(1.0) as usize
+    }
+
+    /// Whether the environments carry the paper's controller.
+    pub fn uses_controller(&self) -> bool {
+        self.controller || self.action_mode != ActionMode::Torque
+    }
+
+    /// Action dimension for `model`: thrusters + joints, or ndof for `nullspace`.
+    pub fn action_dim(&self, model: &Model) -> usize {
+        match self.action_mode {
+            ActionMode::Nullspace => model.ndof(),
+            _ => model.thrusters.len() + model.njoints(),
+        }
     }
 
     /// Control steps per episode.
     pub fn max_steps(&self) -> u64 {
         (self.episode_seconds / self.control_dt).round().max(1.0) as u64
     }
-}
-
-/// A straight tool-tip line with cubic time scaling s(τ) = 3τ² − 2τ³ (zero velocity at both
-/// ends), position and orientation together, then a hold. Earth frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TipLine {
-    pub start: Pose,
-    /// Position offset, m.
-    pub dp: Vector3<f64>,
-    /// Orientation change as a rotation vector (earth frame), rad: R_goal = exp(dr) R_start.
-    pub dr: Vector3<f64>,
-    /// Duration, s.
-    pub duration: f64,
-}
-
-/// Desired tip pose and velocity at one instant (earth frame).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TipTarget {
-    pub pose: Pose,
-    /// [ṗ; ω], m/s and rad/s.
-    pub velocity: [f64; 6],
-}
-
-impl TipLine {
-    pub fn at(&self, t: f64) -> TipTarget {
-        let tau = (t / self.duration).clamp(0.0, 1.0);
-        let s = tau * tau * (3.0 - 2.0 * tau);
-        let sd = if t < self.duration {
-            6.0 * tau * (1.0 - tau) / self.duration
-        } else {
-            0.0
-        };
-        let rot = Rotation3::from_scaled_axis(self.dr * s).matrix() * self.start.rot;
-        let v = self.dp * sd;
-        let w = self.dr * sd;
-        TipTarget {
-            pose: Pose::new(rot, self.start.pos + self.dp * s),
-            velocity: [v.x, v.y, v.z, w.x, w.y, w.z],
-        }
-    }
-}
-
-/// Orientation error as a rotation vector (earth frame): R_d = exp(e) R.
-pub fn rotation_error(desired: &Matrix3<f64>, actual: &Matrix3<f64>) -> Vector3<f64> {
-    Rotation3::from_matrix_unchecked(desired * actual.transpose()).scaled_axis()
 }
 
 /// Uniform draw in [r0, r1] (exactly r0 when the range is a point).

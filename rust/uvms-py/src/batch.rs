@@ -14,6 +14,7 @@ use pyo3::types::{PyDict, PyDictMethods};
 use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
 use uvms_core::kinematics;
 use uvms_core::task::{ActionMode, TaskConfig, INFO_FIELDS};
+use uvms_core::trajectory::TipTrajectory;
 
 fn err(e: String) -> PyErr {
     PyValueError::new_err(e)
@@ -71,7 +72,7 @@ fn type_name(v: &Bound<'_, PyAny>) -> String {
 }
 
 /// Names of every task setting accepted as a keyword.
-pub const TASK_KEYS: [&str; 25] = [
+pub const TASK_KEYS: [&str; 28] = [
     "control_dt",
     "substeps",
     "episode_seconds",
@@ -97,6 +98,9 @@ pub const TASK_KEYS: [&str; 25] = [
     "orientation_scale",
     "max_tip_error",
     "max_speed",
+    "controller_dt",
+    "controller_substeps",
+    "controller",
 ];
 
 /// TaskConfig from keyword settings; unknown keys and wrong types are errors that name
@@ -147,6 +151,16 @@ fn task_config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<TaskConfig> {
             "orientation_scale" => c.orientation_scale = float(&key, &v)?,
             "max_tip_error" => c.max_tip_error = float(&key, &v)?,
             "max_speed" => c.max_speed = float(&key, &v)?,
+            "controller_dt" => c.controller_dt = float(&key, &v)?,
+            "controller_substeps" => c.controller_substeps = count("controller_substeps", &v, 1)?,
+            "controller" => {
+                c.controller = v.extract().map_err(|_| {
+                    PyTypeError::new_err(format!(
+                        "controller: expected a bool, got {}",
+                        type_name(&v)
+                    ))
+                })?
+            }
             _ => {
                 return Err(PyTypeError::new_err(format!(
                     "unknown keyword argument `{key}`; expected one of: {}",
@@ -446,36 +460,23 @@ impl PyBatch {
     fn episode<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
         self.check_index(i)?;
         let (_, t, line) = self.batch.env_state(i);
+        let (start, end, rotation, duration) = line_parts(&line);
         let d = PyDict::new(py);
         d.set_item(
             "start_position",
-            line.start.pos.as_slice().to_vec().into_pyarray(py),
+            start.pos.as_slice().to_vec().into_pyarray(py),
         )?;
-        let r = line.start.rot;
+        let r = start.rot;
         let rot = numpy::ndarray::Array2::from_shape_fn((3, 3), |(a, b)| r[(a, b)]);
         d.set_item("start_rotation", rot.into_pyarray(py))?;
-        d.set_item("offset", line.dp.as_slice().to_vec().into_pyarray(py))?;
+        let offset = end.pos - start.pos;
+        d.set_item("offset", offset.as_slice().to_vec().into_pyarray(py))?;
         d.set_item(
             "rotation_offset",
-            line.dr.as_slice().to_vec().into_pyarray(py),
+            rotation.as_slice().to_vec().into_pyarray(py),
         )?;
-        d.set_item("duration", line.duration)?;
-        d.set_item(
-            "payload_mass",
-            self.batch
-                .env_model(i)
-                .bodies
-                .iter()
-                .map(|b| b.mass)
-                .sum::<f64>()
-                - self
-                    .batch
-                    .model()
-                    .bodies
-                    .iter()
-                    .map(|b| b.mass)
-                    .sum::<f64>(),
-        )?;
+        d.set_item("duration", duration)?;
+        d.set_item("payload_mass", self.batch.env_payload(i))?;
         d.set_item("time", t)?;
         Ok(d)
     }
@@ -485,10 +486,49 @@ impl PyBatch {
     fn tip_path<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
         self.check_index(i)?;
         let (_, t, line) = self.batch.env_state(i);
-        let now = line.at(t).pose.pos;
-        let (a, b) = (line.start.pos, line.start.pos + line.dp);
-        let rows = [a, b, now];
+        let (start, end, _, _) = line_parts(&line);
+        let rows = [start.pos, end.pos, line.at(t).position];
         Ok(numpy::ndarray::Array2::from_shape_fn((3, 3), |(r, c)| rows[r][c]).into_pyarray(py))
+    }
+
+    /// The paper's controller (SMC + redundancy resolution, at the control period) as
+    /// actions of the `torque` mode, written into `out` (N, action_dim) float32: what
+    /// `uvms_gym.policies.SMCPolicy` returns. Needs `controller=True`.
+    fn controller_actions(
+        &mut self,
+        py: Python<'_>,
+        out: &Bound<'_, numpy::PyArrayDyn<f32>>,
+    ) -> PyResult<()> {
+        check_buffer(
+            "out",
+            out,
+            &[self.batch.num_envs(), self.batch.action_dim()],
+        )?;
+        let mut o = writable("out", out)?;
+        let o = o.as_slice_mut()?;
+        let batch = &mut self.batch;
+        py.detach(|| batch.controller_actions(o)).map_err(err)
+    }
+}
+
+/// (start pose, end pose, rotation vector, duration) of a tip trajectory.
+fn line_parts(
+    line: &TipTrajectory,
+) -> (
+    uvms_core::spatial::Pose,
+    uvms_core::spatial::Pose,
+    nalgebra::Vector3<f64>,
+    f64,
+) {
+    match *line {
+        TipTrajectory::Line {
+            start,
+            end,
+            rotation,
+            duration,
+            ..
+        } => (start, end, rotation, duration),
+        TipTrajectory::Hold { pose } => (pose, pose, nalgebra::Vector3::zeros(), 0.0),
     }
 }
 
