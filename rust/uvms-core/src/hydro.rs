@@ -54,17 +54,33 @@ pub fn cylinder_added_mass(cyl: &Cylinder, ca: f64, ca_axial: f64, rho: f64) -> 
 
 /// Drag wrench (linear-first, link frame, at the link origin) on a cylinder whose link
 /// moves with twist `v_rel` relative to the water (link frame).
+#[inline]
 pub fn cylinder_drag(cyl: &Cylinder, v_rel: &Vector6<f64>, rho: f64) -> Vector6<f64> {
+    cylinder_drag_two_velocity(cyl, v_rel, v_rel, rho)
+}
+
+/// Two-velocity strip-theory drag D(v) w (link frame, at the link origin): per unit length
+/// −½ρC_dD |v_n| w_n and axial −½ρC_f πD |v_t| w_t, for the relative twist `v` and a
+/// reference twist `w` (the sliding-mode controller's D(ζ)ζ_r); `w = v` is the drag.
+/// Quadrature: 3-point Gauss–Legendre on each side of the point of least |v_n|.
+pub fn cylinder_drag_two_velocity(
+    cyl: &Cylinder,
+    v: &Vector6<f64>,
+    w: &Vector6<f64>,
+    rho: f64,
+) -> Vector6<f64> {
     let d = cyl.dir;
-    let v = Vector3::new(v_rel[0], v_rel[1], v_rel[2]);
-    let w = Vector3::new(v_rel[3], v_rel[4], v_rel[5]);
-    // Point velocity along the axis: v + s (ω × d). Its axial part v·d is constant.
-    let vt = v.dot(&d);
-    let a_n = v - d * vt;
-    let b = w.cross(&d);
+    let vl = Vector3::new(v[0], v[1], v[2]);
+    let wl = Vector3::new(w[0], w[1], w[2]);
+    // Point velocities along the axis: v + s (ω × d). Their axial parts are constant.
+    let vt = vl.dot(&d);
+    let a_n = vl - d * vt;
+    let b = Vector3::new(v[3], v[4], v[5]).cross(&d);
+    let wt = wl.dot(&d);
+    let c_n = wl - d * wt;
+    let e = Vector3::new(w[3], w[4], w[5]).cross(&d);
     let k_n = 0.5 * rho * cyl.drag_coefficient * cyl.diameter;
     let big_l = cyl.length;
-
     let mut force = Vector3::zeros();
     let mut moment = Vector3::zeros();
     let mut segment = |s0: f64, s1: f64| {
@@ -73,7 +89,7 @@ pub fn cylinder_drag(cyl: &Cylinder, v_rel: &Vector6<f64>, rho: f64) -> Vector6<
         for (xi, wi) in GL_X.iter().zip(GL_W.iter()) {
             let s = mid + half * xi;
             let vn = a_n + b * s;
-            let f = vn * (-k_n * vn.norm() * wi * half);
+            let f = (c_n + e * s) * (-k_n * vn.norm() * wi * half);
             force += f;
             moment += (d * s).cross(&f);
         }
@@ -88,7 +104,7 @@ pub fn cylinder_drag(cyl: &Cylinder, v_rel: &Vector6<f64>, rho: f64) -> Vector6<
     }
     // Axial skin friction, uniform along the link: no moment about the origin (on the axis).
     let k_t = 0.5 * rho * cyl.skin_friction_coefficient * std::f64::consts::PI * cyl.diameter;
-    force -= d * (k_t * vt.abs() * vt * big_l);
+    force -= d * (k_t * vt.abs() * wt * big_l);
     stack(&force, &moment)
 }
 

@@ -53,12 +53,12 @@
 use crate::control::{check_scalar, check_vec, ControlError};
 use crate::data::Data;
 use crate::dynamics;
-use crate::hydro::Cylinder;
+
 use crate::integrate::State;
 use crate::kinematics;
 use crate::model::Model;
 use crate::redundancy::DesiredState;
-use crate::spatial::{ang, cross_force, cross_motion, lin, rigid_inertia, skew, stack};
+use crate::spatial::{ang, cross_force, cross_motion, rigid_inertia, skew, stack};
 use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen, Vector3, Vector6};
 
 /// Which terms [`rnea_two_velocity`] includes.
@@ -128,58 +128,8 @@ fn body_coriolis(i: &nalgebra::Matrix6<f64>, v: &Vector6<f64>, w: &Vector6<f64>)
     cross_force(v, &(i * w)) + i * cross_motion(v, w)
 }
 
-// The quadrature of `hydro::cylinder_drag` (3-point Gauss–Legendre per segment): kept
-// identical so that `drag_two_velocity(c, v, v) == cylinder_drag(c, v)` (tested).
-const GL_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
-const GL_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
-
-/// Two-velocity strip-theory drag D(v) w (link frame, at the link origin): per unit length
-/// −½ρC_dD |v_n| w_n, axial −½ρC_f πD |v_t| w_t, for the actual relative twist `v` and the
-/// reference twist `w`. The same quadrature as [`crate::hydro::cylinder_drag`] (split at
-/// the point of least |v_n|), so `drag_two_velocity(c, v, v)` equals it.
-pub fn drag_two_velocity(
-    cyl: &Cylinder,
-    v: &Vector6<f64>,
-    w: &Vector6<f64>,
-    rho: f64,
-) -> Vector6<f64> {
-    let d = cyl.dir;
-    let (vl, vw) = (lin(v), ang(v));
-    let (wl, ww) = (lin(w), ang(w));
-    let vt = vl.dot(&d);
-    let a_n = vl - d * vt;
-    let b = vw.cross(&d);
-    let wt = wl.dot(&d);
-    let c_n = wl - d * wt;
-    let e = ww.cross(&d);
-    let k_n = 0.5 * rho * cyl.drag_coefficient * cyl.diameter;
-    let big_l = cyl.length;
-    let mut force = Vector3::zeros();
-    let mut moment = Vector3::zeros();
-    let mut segment = |s0: f64, s1: f64| {
-        let half = 0.5 * (s1 - s0);
-        let mid = 0.5 * (s1 + s0);
-        for (xi, wi) in GL_X.iter().zip(GL_W.iter()) {
-            let s = mid + half * xi;
-            let vn = a_n + b * s;
-            let wn = c_n + e * s;
-            let f = wn * (-k_n * vn.norm() * wi * half);
-            force += f;
-            moment += (d * s).cross(&f);
-        }
-    };
-    let bb = b.norm_squared();
-    let s_star = if bb > 0.0 { -a_n.dot(&b) / bb } else { -1.0 };
-    if s_star > 0.0 && s_star < big_l {
-        segment(0.0, s_star);
-        segment(s_star, big_l);
-    } else {
-        segment(0.0, big_l);
-    }
-    let k_t = 0.5 * rho * cyl.skin_friction_coefficient * std::f64::consts::PI * cyl.diameter;
-    force -= d * (k_t * vt.abs() * wt * big_l);
-    stack(&force, &moment)
-}
+/// Two-velocity strip-theory drag D(v) w: [`crate::hydro::cylinder_drag_two_velocity`].
+pub use crate::hydro::cylinder_drag_two_velocity as drag_two_velocity;
 
 /// Two-velocity inverse dynamics (after [`kinematics::update`]) into `out` (ndof):
 /// M ζ̇_r + C(q, ζ) ζ_r + D(ζ) ζ_r + G for reduced ζ (actual), ζ_r and ζ̇_r (ndof each),
