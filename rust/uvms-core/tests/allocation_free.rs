@@ -4,30 +4,16 @@
 //! rayon's amortised job-queue blocks allocate). One test function: the
 //! counter is global, so nothing else may run concurrently in this binary.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
 use uvms_core::task::TaskConfig;
 use uvms_core::{dynamics, kinematics, Data, Integrator, Model, State, Stepper};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod common;
+use common::allocations;
 
 #[test]
 fn stepping_does_not_allocate() {
+    common::assert_counting();
     for name in ["paper-planar", "paper-6dof"] {
         let model = Model::preset(name).unwrap();
         let mut stepper = Stepper::new(&model);
@@ -37,7 +23,7 @@ fn stepping_does_not_allocate() {
         let tau = vec![5.0; model.ndof()];
         let mut out = vec![0.0; model.ndof()];
         let rot = s.attitude.to_rotation_matrix().into_inner();
-        let before = ALLOCS.load(Ordering::SeqCst);
+        let before = allocations();
         for _ in 0..10 {
             kinematics::update(&model, &mut data, &s.position, &rot, s.q.as_slice());
             dynamics::forward(&model, &mut data, s.zeta.as_slice(), &tau, &mut out).unwrap();
@@ -48,7 +34,7 @@ fn stepping_does_not_allocate() {
                 .step(&model, &mut s, &tau, 0.005, Integrator::SemiImplicitEuler)
                 .unwrap();
         }
-        let after = ALLOCS.load(Ordering::SeqCst);
+        let after = allocations();
         assert_eq!(
             after - before,
             0,
@@ -75,7 +61,7 @@ fn stepping_does_not_allocate() {
         let mut resets = 0;
         let mut measured = 0;
         for k in 0..401 {
-            let before = ALLOCS.load(Ordering::SeqCst);
+            let before = allocations();
             let bufs = StepBuffers {
                 obs: &mut obs,
                 reward: &mut reward,
@@ -88,7 +74,7 @@ fn stepping_does_not_allocate() {
             };
             b.step(&acts, bufs).unwrap();
             if k > 0 {
-                measured += ALLOCS.load(Ordering::SeqCst) - before;
+                measured += allocations() - before;
             }
             resets += ended.iter().filter(|e| **e).count();
         }

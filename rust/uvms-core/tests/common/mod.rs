@@ -1,0 +1,37 @@
+//! A counting global allocator for the allocation tests: include with `mod common;` in a
+//! test binary that holds a single test (the counter is process-wide).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+pub struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations so far in this process.
+pub fn allocations() -> usize {
+    ALLOCS.load(Ordering::SeqCst)
+}
+
+/// Panic unless this allocator is the one in use (so a zero count means something).
+pub fn assert_counting() {
+    let before = allocations();
+    let v = std::hint::black_box(vec![1u8; 64]);
+    assert!(
+        allocations() > before,
+        "the counting allocator is not installed"
+    );
+    drop(v);
+}
