@@ -95,15 +95,15 @@ class Renderer:
             self._line(img, a, b, ARM, 2)
         for j in joints[:-1]:
             self._dot(img, j, ARM, 3)
-        self._dot(img, joints[-1], TIP, 4)
-        self._dot(img, now, PATH, 3)
         if len(self.thruster_pos):
+            # Arrows of 1.5 m at full thrust, from each thruster along its thrust.
             pos = self.thruster_pos @ base[:3, :3].T + base[:3, 3]
-            tip = pos + (
-                (self.thruster_dir * (0.5 * thrust / self.thrust_max)[:, None]) @ base[:3, :3].T
-            )
+            length = 1.5 * thrust / self.thrust_max
+            tip = pos + (self.thruster_dir * length[:, None]) @ base[:3, :3].T
             for a, b in zip(self._px(pos, centre), self._px(tip, centre), strict=True):
-                self._line(img, a, b, THRUST, 1)
+                self._line(img, a, b, THRUST, 2)
+        self._dot(img, now, PATH, 5)
+        self._dot(img, joints[-1], TIP, 3)
         return img
 
     def show(self, frame: np.ndarray, fps: float) -> None:
