@@ -62,6 +62,10 @@ struct Shared<'a> {
     obs_high: &'a [f32],
 }
 
+/// A worker's scratch on its own cache lines (the threads write theirs constantly).
+#[repr(align(128))]
+struct Padded(Mutex<Worker>);
+
 /// Per-thread scratch: stepping allocates nothing.
 struct Worker {
     stepper: Stepper,
@@ -239,7 +243,7 @@ pub struct Batch {
     autoreset: Autoreset,
     base: Model,
     arrays: Arrays,
-    workers: Vec<Mutex<Worker>>,
+    workers: Vec<Padded>,
     pool: rayon::ThreadPool,
     obs_dim: usize,
     action_dim: usize,
@@ -302,9 +306,9 @@ impl Batch {
             m.rng = Pcg64Mcg::seed_from_u64(i as u64);
         }
         Ok(Batch {
-            workers: (0..threads)
-                .map(|_| Mutex::new(Worker::new(&model)))
-                .collect(),
+            // Each worker's scratch is built on its own thread: its heap blocks come from
+            // that thread's allocator arena, away from the other workers' (no false sharing).
+            workers: pool.broadcast(|_| Padded(Mutex::new(Worker::new(&model)))),
             arrays: Arrays {
                 models: vec![model.clone(); num_envs],
                 pos: vec![0.0; 3 * num_envs],
@@ -496,7 +500,7 @@ impl Batch {
         if workers.len() == 1 || n < SEQUENTIAL_BELOW {
             // On the calling thread: no hand-off latency (results are identical).
             drop(envs);
-            let mut w = workers[0].lock().unwrap_or_else(|e| e.into_inner());
+            let mut w = workers[0].0.lock().unwrap_or_else(|e| e.into_inner());
             let rows = out
                 .obs
                 .chunks_mut(od)
@@ -528,7 +532,7 @@ impl Batch {
         } else {
             let work = envs.zip(actions.par_chunks(na)).zip(rows);
             self.pool.install(|| {
-                work.with_min_len(4).for_each(|((mut env, act), mut row)| {
+                work.with_min_len(16).for_each(|((mut env, act), mut row)| {
                     let mut w = lock(workers);
                     step_env(&sh, &mut w, &mut env, act, &mut row);
                 });
@@ -624,9 +628,9 @@ impl Batch {
 }
 
 /// This thread's scratch (each rayon worker has its own; uncontended).
-fn lock(workers: &[Mutex<Worker>]) -> std::sync::MutexGuard<'_, Worker> {
+fn lock(workers: &[Padded]) -> std::sync::MutexGuard<'_, Worker> {
     let i = rayon::current_thread_index().unwrap_or(0) % workers.len();
-    workers[i].lock().unwrap_or_else(|e| e.into_inner())
+    workers[i].0.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn load(w: &mut Worker, env: &Slots<'_>) {
