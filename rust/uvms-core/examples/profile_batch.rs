@@ -1,22 +1,27 @@
-//! Batch stepping for profiling: `cargo run --profile profiling --example profile_batch`.
+//! Batch stepping from Rust alone, for profiling and thread-scaling checks:
+//! `cargo run --release --example profile_batch -- [substeps] [threads] [num_envs]`.
 use uvms_core::batch::{Autoreset, Batch};
 use uvms_core::task::TaskConfig;
 use uvms_core::Model;
+
 fn main() {
-    let substeps = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(1);
+    let arg = |i: usize, d: usize| {
+        std::env::args()
+            .nth(i)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(d)
+    };
+    let (substeps, threads, n) = (arg(1, 2), arg(2, 1), arg(3, 1024));
     let cfg = TaskConfig {
         substeps,
         ..TaskConfig::default()
     };
     let model = Model::preset("paper-planar").unwrap();
-    let mut b = Batch::new(model, cfg, 1024, 1, Autoreset::NextStep).unwrap();
-    let steps = 400;
+    let mut b = Batch::new(model, cfg, n, threads, Autoreset::NextStep).unwrap();
+    let steps = (400_000 / n).max(20);
     let secs = b.bench(steps);
     println!(
-        "{:.0} env steps/s (1 thread, substeps {substeps})",
-        1024.0 * steps as f64 / secs
+        "{:.0} env steps/s ({threads} threads, substeps {substeps}, N = {n})",
+        n as f64 * steps as f64 / secs
     );
 }
