@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -10,7 +11,7 @@ from uvms_gym import Model
 
 
 def demo(args: argparse.Namespace) -> int:
-    """Print the preset's summary and simulate it passively and under gravity compensation."""
+    """Print the preset's summary, then run the paper's task in the environment."""
     model = Model.preset(args.preset)
     mass, volume = model.totals
     print(model)
@@ -21,27 +22,64 @@ def demo(args: argparse.Namespace) -> int:
     )
     q0 = np.radians([20.0, 70.0, -60.0])[: model.njoints]
     eta0 = np.zeros(6)
-    zeta0 = np.zeros(model.ndof)
     tip, rot = model.end_effector(eta0, q0)
     cg, cb = model.centers(eta0, q0)
     print(f"  start: q = {np.degrees(q0).round(1)} deg, tip at {tip.round(3)} m (earth, NED)")
     print(f"  r_CG - r_CB = {(cg - cb).round(4)} m")
     print(f"  M(q) eigenvalues: {np.linalg.eigvalsh(model.mass_matrix(eta0, q0)).round(3)}")
 
-    dt, steps = 0.02, int(args.seconds / 0.02)
-    for label, hold in (("passive (tau = 0)", False), ("restoring forces compensated", True)):
-        eta, q, zeta = eta0.copy(), q0.copy(), zeta0.copy()
-        print(f"\n  {label}, {args.seconds:.0f} s at dt = {dt} s (RK4, 4 substeps):")
-        print("     t [s]   x [m]   z [m]  pitch [deg]  q [deg]")
-        for k in range(steps + 1):
-            if k % int(1.0 / dt) == 0:
-                print(
-                    f"    {k * dt:5.1f}  {eta[0]:6.3f}  {eta[2]:6.3f}  {np.degrees(eta[4]):9.2f}  "
-                    f"{np.degrees(q).round(1)}"
-                )
-            tau = model.restoring_forces(eta, q) if hold else np.zeros(model.ndof)
-            eta, q, zeta = model.step(eta, q, zeta, tau, dt, substeps=4)
+    episode(args)
     return 0
+
+
+def episode(args: argparse.Namespace) -> None:
+    """The paper's task in UVMS-v0, driven by the paper's controller (residual mode, zero
+    residual), with the 10 kg object it does not know; writes a GIF of the episode."""
+    import gymnasium as gym
+
+    from uvms_gym.policies import SMCPolicy
+    from uvms_gym.render import save_video
+
+    env_id = "UVMS-v0" if args.preset == "paper-planar" else "UVMS6DOF-v0"
+    task = {
+        "dx_range": [3.0, 3.0],
+        "dz_range": [2.0, 2.0],
+        "dpitch_range": [np.radians(20.0)] * 2,
+        "duration_range": [6.0, 6.0],
+        "payload_range": [10.0, 10.0],
+        "episode_seconds": args.seconds,
+    }
+    env = gym.make(env_id, action_mode="residual", render_mode="rgb_array", **task)
+    policy = SMCPolicy(env)
+    obs, _ = env.reset(seed=0)
+    print(
+        f"\n  {env_id}: the paper's task (tip 3 m forward, 2 m down, +20 deg in 6 s) with an"
+        " unknown 10 kg object,\n  from the env's random start (seed 0), driven by the"
+        " paper's SMC + redundancy resolution\n  (action_mode='residual', zero residual):"
+    )
+    print("     t [s]  tip error [mm]  pitch [deg]  energy so far [J]  reward")
+    frames, energy, total = [env.render()], 0.0, 0.0
+    steps = int(round(args.seconds / 0.02))
+    for k in range(1, steps + 1):
+        action, _ = policy.predict(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        energy += info["energy"]
+        total += reward
+        if k % 5 == 0:
+            frames.append(env.render())
+        if k % 50 == 0 or terminated or truncated:
+            pitch = np.degrees(obs[2] if env_id == "UVMS-v0" else obs[4])
+            print(
+                f"    {info['time']:5.1f}  {1000 * info['tip_error']:14.2f}  {pitch:11.2f}"
+                f"  {energy:17.0f}  {reward:7.3f}"
+            )
+        if terminated or truncated:
+            break
+    print(f"  return {total:.2f}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = save_video(frames, out / "demo.gif", fps=10)
+    print(f"  wrote {path} ({len(frames)} frames, every 0.1 s)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("demo", help="model summary and a short simulation")
     p.add_argument("--preset", default="paper-planar")
-    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--seconds", type=float, default=8.0)
+    p.add_argument("--out", default="out", help="folder for demo.gif")
     p.set_defaults(func=demo)
     from uvms_gym import bench
 
