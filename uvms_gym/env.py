@@ -10,7 +10,14 @@ import numpy as np
 
 from uvms_gym import _core
 from uvms_gym._core import Model
-from uvms_gym.vector_env import DEFAULT_FPS, FLAG_FIELDS, MAX_SEED, as_actions, resolve_model
+from uvms_gym.vector_env import (
+    DEFAULT_FPS,
+    FLAG_FIELDS,
+    MAX_SEED,
+    StepBuffers,
+    as_actions,
+    resolve_model,
+)
 
 
 class UVMSEnv(gym.Env):
@@ -39,14 +46,7 @@ class UVMSEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (na,), np.float32)
         self.info_fields = list(self._batch.info_fields)
         self.obs_layout = list(self._batch.obs_layout)
-        self._obs = np.zeros((1, od), np.float32)
-        self._reward = np.zeros(1, np.float64)
-        self._terminated = np.zeros(1, np.bool_)
-        self._truncated = np.zeros(1, np.bool_)
-        self._info = np.zeros((1, len(self.info_fields)), np.float64)
-        self._final_obs = np.zeros((1, od), np.float32)
-        self._final_info = np.zeros((1, len(self.info_fields)), np.float64)
-        self._ended = np.zeros(1, np.bool_)
+        self._buf = StepBuffers(self._batch)
         self._renderer = None
 
     @property
@@ -54,7 +54,7 @@ class UVMSEnv(gym.Env):
         return self._batch
 
     def _info_dict(self) -> dict[str, Any]:
-        row = self._info[0]
+        row = self._buf.info[0]
         return {
             name: (bool(row[k]) if name in FLAG_FIELDS else float(row[k]))
             for k, name in enumerate(self.info_fields)
@@ -73,31 +73,21 @@ class UVMSEnv(gym.Env):
             raise ValueError(f"options: unknown keys {sorted(options)}")
         if seed is None and fresh:
             seed = int(self.np_random.integers(0, 2**63 - 1))
-        self._batch.reset(self._obs, self._info, [None if seed is None else int(seed)])
+        self._buf.reset([None if seed is None else int(seed)])
         if self.render_mode == "human":
             self.render()
-        return self._obs[0].copy(), self._info_dict()
+        return self._buf.obs[0].copy(), self._info_dict()
 
     def step(self, action: Any):
         acts = as_actions(action, self.action_space.shape).reshape(1, -1)
-        self._batch.step(
-            acts,
-            self._obs,
-            self._reward,
-            self._terminated,
-            self._truncated,
-            self._info,
-            self._final_obs,
-            self._final_info,
-            self._ended,
-        )
+        self._buf.step(acts)
         if self.render_mode == "human":
             self.render()
         return (
-            self._obs[0].copy(),
-            float(self._reward[0]),
-            bool(self._terminated[0]),
-            bool(self._truncated[0]),
+            self._buf.obs[0].copy(),
+            float(self._buf.reward[0]),
+            bool(self._buf.terminated[0]),
+            bool(self._buf.truncated[0]),
             self._info_dict(),
         )
 

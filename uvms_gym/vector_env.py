@@ -83,6 +83,41 @@ def seeds_for(seed: int | list[int | None] | None, num_envs: int) -> list[int | 
     raise TypeError(f"seed: expected an int, a list of ints or None, got {type(seed).__name__}")
 
 
+class StepBuffers:
+    """The preallocated arrays a native batch writes into: observations (N, obs_dim)
+    float32, rewards (N,), termination/truncation flags (N,), info (N, len(INFO_FIELDS)),
+    and the SAME_STEP final observation/info with its mask."""
+
+    def __init__(self, batch: _core.Batch):
+        n, od, ni = batch.num_envs, batch.obs_dim, len(batch.info_fields)
+        self.batch = batch
+        self.obs = np.zeros((n, od), np.float32)
+        self.reward = np.zeros(n, np.float64)
+        self.terminated = np.zeros(n, np.bool_)
+        self.truncated = np.zeros(n, np.bool_)
+        self.info = np.zeros((n, ni), np.float64)
+        self.final_obs = np.zeros((n, od), np.float32)
+        self.final_info = np.zeros((n, ni), np.float64)
+        self.ended = np.zeros(n, np.bool_)
+
+    def reset(self, seeds: list[int | None], mask: np.ndarray | None = None) -> None:
+        self.batch.reset(self.obs, self.info, seeds, mask)
+
+    def step(self, actions: np.ndarray) -> None:
+        """One native step of every environment (GIL released) into these arrays."""
+        self.batch.step(
+            actions,
+            self.obs,
+            self.reward,
+            self.terminated,
+            self.truncated,
+            self.info,
+            self.final_obs,
+            self.final_info,
+            self.ended,
+        )
+
+
 class UVMSVectorEnv(VectorEnv):
     """N native UVMS environments (see ``docs/env.md``).
 
@@ -139,14 +174,7 @@ class UVMSVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, n)
         self.info_fields = list(self._batch.info_fields)
         self.obs_layout = list(self._batch.obs_layout)
-        self._obs = np.zeros((n, od), np.float32)
-        self._reward = np.zeros(n, np.float64)
-        self._terminated = np.zeros(n, np.bool_)
-        self._truncated = np.zeros(n, np.bool_)
-        self._info = np.zeros((n, len(self.info_fields)), np.float64)
-        self._final_obs = np.zeros((n, od), np.float32)
-        self._final_info = np.zeros((n, len(self.info_fields)), np.float64)
-        self._ended = np.zeros(n, np.bool_)
+        self._buf = StepBuffers(self._batch)
         self._seeded = False
         self._renderer = None
 
@@ -188,46 +216,32 @@ class UVMSVectorEnv(VectorEnv):
                 raise ValueError("options['reset_mask']: expected at least one True value")
         if options:
             raise ValueError(f"options: unknown keys {sorted(options)}; expected 'reset_mask'")
-        self._batch.reset(self._obs, self._info, seeds, mask)
+        b = self._buf
+        b.reset(seeds, mask)
         shown = np.ones(self.num_envs, np.bool_) if mask is None else mask
-        obs = self._obs.copy() if self.copy else self._obs
+        obs = b.obs.copy() if self.copy else b.obs
         if self.render_mode == "human":
             self.render()
-        return obs, self._infos(self._info, shown)
+        return obs, self._infos(b.info, shown)
 
     def step(self, actions: Any):
         acts = as_actions(actions, (self.num_envs, self._batch.action_dim))
-        self._batch.step(
-            acts,
-            self._obs,
-            self._reward,
-            self._terminated,
-            self._truncated,
-            self._info,
-            self._final_obs,
-            self._final_info,
-            self._ended,
-        )
-        infos = self._infos(self._info, np.ones(self.num_envs, np.bool_))
-        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP and self._ended.any():
+        b = self._buf
+        b.step(acts)
+        infos = self._infos(b.info, np.ones(self.num_envs, np.bool_))
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP and b.ended.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
-            for i in np.flatnonzero(self._ended):
-                final_obs[i] = self._final_obs[i].copy()
+            for i in np.flatnonzero(b.ended):
+                final_obs[i] = b.final_obs[i].copy()
             infos["final_obs"] = final_obs
-            infos["_final_obs"] = self._ended.copy()
-            infos["final_info"] = self._infos(self._final_info, self._ended)
-            infos["_final_info"] = self._ended.copy()
+            infos["_final_obs"] = b.ended.copy()
+            infos["final_info"] = self._infos(b.final_info, b.ended)
+            infos["_final_info"] = b.ended.copy()
         if self.render_mode == "human":
             self.render()
         if self.copy:
-            return (
-                self._obs.copy(),
-                self._reward.copy(),
-                self._terminated.copy(),
-                self._truncated.copy(),
-                infos,
-            )
-        return self._obs, self._reward, self._terminated, self._truncated, infos
+            return b.obs.copy(), b.reward.copy(), b.terminated.copy(), b.truncated.copy(), infos
+        return b.obs, b.reward, b.terminated, b.truncated, infos
 
     def render(self):
         if self.render_mode is None:
