@@ -169,12 +169,6 @@ pub fn rigid_inertia(m: f64, c: &Vector3<f64>, ic: &Matrix3<f64>) -> Matrix6<f64
     out
 }
 
-/// Wrench at the frame origin of a force `f` applied at point `r` (same frame).
-#[inline]
-pub fn wrench_at(r: &Vector3<f64>, f: &Vector3<f64>) -> Vector6<f64> {
-    stack(f, &r.cross(f))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

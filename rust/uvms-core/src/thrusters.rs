@@ -4,7 +4,7 @@
 //! commanded direction, and the actuator-disk power model used wherever energy is reported.
 
 use crate::error::ModelError;
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::{DMatrix, Vector3};
 
 /// One fixed thruster.
 #[derive(Clone, Debug, PartialEq)]
@@ -127,11 +127,4 @@ impl Thrusters {
             .map(|(t, f)| f.abs().powf(1.5) / (2.0 * rho * t.disk_area).sqrt())
             .sum()
     }
-}
-
-/// Convenience: allocation into a fresh vector (not for the stepping path).
-pub fn allocate_vec(th: &Thrusters, tau_free: &DVector<f64>) -> DVector<f64> {
-    let mut out = DVector::zeros(th.len());
-    th.allocate(tau_free.as_slice(), out.as_mut_slice());
-    out
 }
