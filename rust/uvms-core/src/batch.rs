@@ -110,6 +110,8 @@ struct Slots<'a> {
 
 /// Batches smaller than this step on the calling thread (a pool hand-off costs more).
 const SEQUENTIAL_BELOW: usize = 8;
+/// Chunks of contiguous environments per worker thread in a parallel step.
+const CHUNKS_PER_THREAD: usize = 4;
 
 /// The per-environment arrays (structure of arrays).
 struct Arrays {
@@ -129,46 +131,6 @@ struct Arrays {
 }
 
 impl Arrays {
-    /// Sequential mutable views, one per environment (no allocation).
-    fn views_seq(
-        &mut self,
-        n: usize,
-        nd: usize,
-        na: usize,
-        nt: usize,
-    ) -> impl Iterator<Item = EnvMut<'_>> {
-        self.models
-            .iter_mut()
-            .zip(self.pos.chunks_mut(3))
-            .zip(self.att.chunks_mut(4))
-            .zip(self.q.chunks_mut(n))
-            .zip(self.zeta.chunks_mut(nd))
-            .zip(self.prev_action.chunks_mut(na))
-            .zip(self.thrust.chunks_mut(nt))
-            .zip(self.controllers.iter_mut())
-            .zip(self.meta.iter_mut())
-            .map(
-                |(
-                    (((((((model, pos), att), q), zeta), prev_action), thrust), controller),
-                    meta,
-                )| {
-                    EnvMut {
-                        model,
-                        slots: Slots {
-                            pos,
-                            att,
-                            q,
-                            zeta,
-                            prev_action,
-                            thrust,
-                            controller,
-                            meta,
-                        },
-                    }
-                },
-            )
-    }
-
     /// Parallel mutable views, one per environment (no allocation).
     fn views(
         &mut self,
@@ -204,6 +166,83 @@ impl Arrays {
                     },
                 },
             )
+    }
+}
+
+/// A contiguous run of environments: their slices of every array, their actions and
+/// their output rows. One thread steps a chunk with one sequential loop.
+struct Chunk<'a> {
+    models: &'a mut [Model],
+    pos: &'a mut [f64],
+    att: &'a mut [f64],
+    q: &'a mut [f64],
+    zeta: &'a mut [f64],
+    prev_action: &'a mut [f64],
+    thrust: &'a mut [f64],
+    controllers: &'a mut [Option<ClosedLoop>],
+    meta: &'a mut [Meta],
+    actions: &'a [f32],
+    out: StepBuffers<'a>,
+}
+
+impl Chunk<'_> {
+    /// Step every environment of the chunk with worker scratch `w`.
+    fn step(self, sh: &Shared<'_>, w: &mut Worker, dims: (usize, usize, usize, usize, usize)) {
+        let (n, nd, na, nt, od) = dims;
+        let envs = self
+            .models
+            .iter_mut()
+            .zip(self.pos.chunks_mut(3))
+            .zip(self.att.chunks_mut(4))
+            .zip(self.q.chunks_mut(n))
+            .zip(self.zeta.chunks_mut(nd))
+            .zip(self.prev_action.chunks_mut(na))
+            .zip(self.thrust.chunks_mut(nt))
+            .zip(self.controllers.iter_mut())
+            .zip(self.meta.iter_mut());
+        let o = self.out;
+        let rows = o
+            .obs
+            .chunks_mut(od)
+            .zip(o.reward.iter_mut())
+            .zip(o.terminated.iter_mut())
+            .zip(o.truncated.iter_mut())
+            .zip(o.info.chunks_mut(NINFO))
+            .zip(o.final_obs.chunks_mut(od))
+            .zip(o.final_info.chunks_mut(NINFO))
+            .zip(o.ended.iter_mut());
+        for ((env, act), row) in envs.zip(self.actions.chunks(na)).zip(rows) {
+            let ((((((((model, pos), att), q), zeta), prev_action), thrust), controller), meta) =
+                env;
+            let mut env = EnvMut {
+                model,
+                slots: Slots {
+                    pos,
+                    att,
+                    q,
+                    zeta,
+                    prev_action,
+                    thrust,
+                    controller,
+                    meta,
+                },
+            };
+            let (
+                ((((((obs, reward), terminated), truncated), info), final_obs), final_info),
+                ended,
+            ) = row;
+            let mut row = RowOut {
+                obs,
+                reward,
+                terminated,
+                truncated,
+                info,
+                final_obs,
+                final_info,
+                ended,
+            };
+            step_env(sh, w, &mut env, act, &mut row);
+        }
     }
 }
 
@@ -472,21 +511,73 @@ impl Batch {
             obs_high: &self.obs_high,
         };
         let workers = &self.workers;
-        let (nj, nd) = (self.base.njoints(), self.base.ndof());
-        let envs = self.arrays.views(nj, nd, na, self.base.thrusters.len());
+        let (nj, nd, nt) = (
+            self.base.njoints(),
+            self.base.ndof(),
+            self.base.thrusters.len(),
+        );
+        let dims = (nj, nd, na, nt, od);
+        let a = &mut self.arrays;
+        if workers.len() == 1 || n < SEQUENTIAL_BELOW {
+            // One chunk on the calling thread: no hand-off latency (results are identical).
+            let chunk = Chunk {
+                models: &mut a.models,
+                pos: &mut a.pos,
+                att: &mut a.att,
+                q: &mut a.q,
+                zeta: &mut a.zeta,
+                prev_action: &mut a.prev_action,
+                thrust: &mut a.thrust,
+                controllers: &mut a.controllers,
+                meta: &mut a.meta,
+                actions,
+                out,
+            };
+            let mut w = workers[0].0.lock().unwrap_or_else(|e| e.into_inner());
+            chunk.step(&sh, &mut w, dims);
+            return Ok(());
+        }
+        // A few large contiguous chunks per thread: rayon balances them, each is stepped by
+        // one sequential loop.
+        let c = n.div_ceil(CHUNKS_PER_THREAD * workers.len()).max(1);
+        let state = (
+            a.models.par_chunks_mut(c),
+            a.pos.par_chunks_mut(3 * c),
+            a.att.par_chunks_mut(4 * c),
+            a.q.par_chunks_mut(nj * c),
+            a.zeta.par_chunks_mut(nd * c),
+            a.prev_action.par_chunks_mut(na * c),
+            a.thrust.par_chunks_mut(nt * c),
+            a.controllers.par_chunks_mut(c),
+            a.meta.par_chunks_mut(c),
+            actions.par_chunks(na * c),
+        );
         let rows = (
-            out.obs.par_chunks_mut(od),
-            out.reward.par_iter_mut(),
-            out.terminated.par_iter_mut(),
-            out.truncated.par_iter_mut(),
-            out.info.par_chunks_mut(NINFO),
-            out.final_obs.par_chunks_mut(od),
-            out.final_info.par_chunks_mut(NINFO),
-            out.ended.par_iter_mut(),
-        )
-            .into_par_iter()
-            .map(
-                |(obs, reward, terminated, truncated, info, final_obs, final_info, ended)| RowOut {
+            out.obs.par_chunks_mut(od * c),
+            out.reward.par_chunks_mut(c),
+            out.terminated.par_chunks_mut(c),
+            out.truncated.par_chunks_mut(c),
+            out.info.par_chunks_mut(NINFO * c),
+            out.final_obs.par_chunks_mut(od * c),
+            out.final_info.par_chunks_mut(NINFO * c),
+            out.ended.par_chunks_mut(c),
+        );
+        let chunks = state.into_par_iter().zip(rows.into_par_iter()).map(
+            |(
+                (models, pos, att, q, zeta, prev_action, thrust, controllers, meta, actions),
+                (obs, reward, terminated, truncated, info, final_obs, final_info, ended),
+            )| Chunk {
+                models,
+                pos,
+                att,
+                q,
+                zeta,
+                prev_action,
+                thrust,
+                controllers,
+                meta,
+                actions,
+                out: StepBuffers {
                     obs,
                     reward,
                     terminated,
@@ -496,48 +587,14 @@ impl Batch {
                     final_info,
                     ended,
                 },
-            );
-        if workers.len() == 1 || n < SEQUENTIAL_BELOW {
-            // On the calling thread: no hand-off latency (results are identical).
-            drop(envs);
-            let mut w = workers[0].0.lock().unwrap_or_else(|e| e.into_inner());
-            let rows = out
-                .obs
-                .chunks_mut(od)
-                .zip(out.reward.iter_mut())
-                .zip(out.terminated.iter_mut())
-                .zip(out.truncated.iter_mut())
-                .zip(out.info.chunks_mut(NINFO))
-                .zip(out.final_obs.chunks_mut(od))
-                .zip(out.final_info.chunks_mut(NINFO))
-                .zip(out.ended.iter_mut());
-            let envs = self.arrays.views_seq(nj, nd, na, self.base.thrusters.len());
-            for ((mut env, act), row) in envs.zip(actions.chunks(na)).zip(rows) {
-                let (
-                    ((((((obs, reward), terminated), truncated), info), final_obs), final_info),
-                    ended,
-                ) = row;
-                let mut row = RowOut {
-                    obs,
-                    reward,
-                    terminated,
-                    truncated,
-                    info,
-                    final_obs,
-                    final_info,
-                    ended,
-                };
-                step_env(&sh, &mut w, &mut env, act, &mut row);
-            }
-        } else {
-            let work = envs.zip(actions.par_chunks(na)).zip(rows);
-            self.pool.install(|| {
-                work.with_min_len(16).for_each(|((mut env, act), mut row)| {
-                    let mut w = lock(workers);
-                    step_env(&sh, &mut w, &mut env, act, &mut row);
-                });
+            },
+        );
+        self.pool.install(|| {
+            chunks.for_each(|chunk| {
+                let mut w = lock(workers);
+                chunk.step(&sh, &mut w, dims);
             });
-        }
+        });
         Ok(())
     }
 }
