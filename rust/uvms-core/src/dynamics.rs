@@ -7,7 +7,8 @@
 //!   centripetal terms (C_A, Eq. 5) come from the same spatial cross product as the rigid
 //!   ones (Kirchhoff's equations), evaluated on the velocity relative to the current.
 //!   Gravity acts at each centre of gravity, buoyancy at each centre of buoyancy (Eq. 7);
-//!   vehicle damping is Eq. 6 on the relative velocity; link drag is strip theory.
+//!   vehicle damping is Eq. 6 on the relative velocity; link drag is strip theory; joints
+//!   have viscous friction.
 //! * [`crba`]: composite-rigid-body mass matrix.
 //! * [`forward`]: ζ̇ = M⁻¹(τ − h) by Cholesky.
 //!
@@ -113,7 +114,11 @@ pub fn rnea_full(model: &Model, data: &mut Data, terms: Terms) {
     }
     for i in (1..nb).rev() {
         let f = data.force[i];
-        data.tau_full[5 + i] = model.joints[i - 1].axis.dot(&ang(&f));
+        let joint = &model.joints[i - 1];
+        data.tau_full[5 + i] = joint.axis.dot(&ang(&f));
+        if terms.motion {
+            data.tau_full[5 + i] += joint.damping * data.zeta_full[5 + i];
+        }
         let fp = data.local[i].force_to_parent(&f);
         data.force[i - 1] += fp;
     }

@@ -87,6 +87,8 @@ pub struct Joint {
     pub upper: f64,
     /// Torque bound, N·m.
     pub max_torque: f64,
+    /// Viscous joint friction b ≥ 0 (torque −b q̇), N·m·s/rad.
+    pub damping: f64,
 }
 
 /// The UVMS model. Cheap to clone; never mutated while simulating.
@@ -344,6 +346,7 @@ impl Model {
                 ));
             }
             positive(&key("max_torque"), l.max_torque)?;
+            non_negative(&key("joint_damping"), &[l.joint_damping])?;
             positive(&key("length"), l.length)?;
             let dir = unit(&key("direction"), l.direction)?;
             positive(&key("mass"), l.mass)?;
@@ -375,6 +378,7 @@ impl Model {
                 lower: l.joint_limits[0],
                 upper: l.joint_limits[1],
                 max_torque: l.max_torque,
+                damping: l.joint_damping,
             });
             cylinders.push(Cylinder {
                 dir,

@@ -202,6 +202,13 @@ pub fn rnea_two_velocity(
         sc.f[i] = f;
     }
     project(model, data, &mut sc.f, &mut sc.tau, out);
+    if terms.damping {
+        // Viscous joint friction: D(ζ) ζ_r has b q̇_r on the joint rows.
+        let nf = model.nfree_vehicle();
+        for (k, j) in model.joints.iter().enumerate() {
+            out[nf + k] += j.damping * zeta_r[nf + k];
+        }
+    }
 
     // Unit point mass at the tool origin of the last body.
     let last = nb - 1;

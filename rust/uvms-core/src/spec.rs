@@ -118,6 +118,9 @@ pub struct LinkSpec {
     pub joint_limits: [f64; 2],
     /// Largest joint torque magnitude the actuator gives, N·m.
     pub max_torque: f64,
+    /// Viscous friction of the joint (gearbox, seals), N·m·s/rad: a torque −b q̇.
+    #[serde(default)]
+    pub joint_damping: f64,
     /// Length L of the cylinder, m.
     pub length: f64,
     /// Unit direction of the cylinder axis in the link frame; the cylinder runs from the

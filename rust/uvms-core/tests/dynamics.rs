@@ -615,3 +615,83 @@ fn restoring_torque_with_separate_centres() {
         );
     }
 }
+
+/// Viscous joint friction: on the rotating fixed-base link it adds b ω to the drag moment;
+/// with it, energy still never increases; and the SMC's two-velocity RNEA (ζ_r = ζ)
+/// reproduces the plant's, friction included.
+#[test]
+fn joint_friction() {
+    let cd = 1.2;
+    let b = 3.5;
+    let toml = single_link(cd, &[])
+        .to_toml()
+        .replace("joint_damping = 0.0", &format!("joint_damping = {b}"));
+    let model = Model::from_toml_str(&toml, "friction").unwrap();
+    assert_eq!(model.joints[0].damping, b);
+    let mut data = Data::new(&model);
+    for omega in [0.5, -1.5] {
+        let s = State::from_eta(&[0.0; 6], &[0.3], &[omega]);
+        configure(&model, &mut data, &s);
+        dynamics::bias(&model, &mut data, s.zeta.as_slice());
+        let drag = 0.5 * model.env.rho * cd * 0.1 * omega * f64::abs(omega) * 0.8f64.powi(4) / 4.0;
+        assert!(
+            (data.bias[0] - drag - b * omega).abs() < 1e-9,
+            "{}",
+            data.bias[0]
+        );
+    }
+
+    let mut spec = Model::preset("paper-planar").unwrap().spec;
+    for l in &mut spec.links {
+        l.joint_damping = 2.0;
+    }
+    let model = Model::from_spec(spec).unwrap();
+    let mut rng = Rng(21);
+    let mut s = random_state(&model, &mut rng);
+    let (mut stepper, mut data) = (Stepper::new(&model), Data::new(&model));
+    let tau = vec![0.0; model.ndof()];
+    let mut e_prev = uvms_core::integrate::mechanical_energy(&model, &mut data, &s);
+    for _ in 0..300 {
+        stepper
+            .step(&model, &mut s, &tau, 0.005, Integrator::Rk4)
+            .unwrap();
+        let e = uvms_core::integrate::mechanical_energy(&model, &mut data, &s);
+        assert!(
+            e <= e_prev + 1e-10 * e_prev.abs().max(1.0),
+            "energy rose {e_prev} -> {e}"
+        );
+        e_prev = e;
+    }
+
+    let mut scratch = uvms_core::smc::RneaScratch::new(&model);
+    let s = random_state(&model, &mut rng);
+    configure(&model, &mut data, &s);
+    let acc = rng.vec(model.ndof(), 1.0);
+    let (mut a, mut b2) = (vec![0.0; model.ndof()], vec![0.0; model.ndof()]);
+    dynamics::rnea(
+        &model,
+        &mut data,
+        s.zeta.as_slice(),
+        &acc,
+        Terms::ALL,
+        &mut a,
+    );
+    uvms_core::smc::rnea_two_velocity(
+        &model,
+        &data,
+        &mut scratch,
+        s.zeta.as_slice(),
+        s.zeta.as_slice(),
+        &acc,
+        uvms_core::smc::TwoVelocityTerms::ALL,
+        &mut b2,
+    );
+    for k in 0..model.ndof() {
+        assert!(
+            (a[k] - b2[k]).abs() < 1e-9,
+            "row {k}: {} vs {}",
+            a[k],
+            b2[k]
+        );
+    }
+}
