@@ -7,7 +7,7 @@
 use crate::data::Data;
 use crate::model::Model;
 use crate::spatial::{axis_rotation, Pose};
-use nalgebra::{DMatrix, Matrix3, Vector3};
+use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 
 /// Fill `data.local` and `data.world` for a configuration.
 pub fn update(model: &Model, data: &mut Data, pos: &Vector3<f64>, rot: &Matrix3<f64>, q: &[f64]) {
@@ -19,6 +19,13 @@ pub fn update(model: &Model, data: &mut Data, pos: &Vector3<f64>, rot: &Matrix3<
         data.local[i] = local;
         data.world[i] = data.world[i - 1].compose(&local);
     }
+}
+
+/// [`update`] from η = [x, y, z, φ, θ, ψ] (m, rad; earth frame, ZYX Euler, as
+/// [`crate::State::from_eta`]) and joint angles `q`.
+pub fn update_eta(model: &Model, data: &mut Data, eta: &[f64; 6], q: &[f64]) {
+    let rot = *Rotation3::from_euler_angles(eta[3], eta[4], eta[5]).matrix();
+    update(model, data, &Vector3::new(eta[0], eta[1], eta[2]), &rot, q);
 }
 
 /// End-effector frame in the earth frame (after [`update`]).

@@ -296,9 +296,7 @@ pub(crate) struct PyPerformanceIndex {
 
 impl PyPerformanceIndex {
     fn configure(&mut self, eta: &[f64; 6], q: &[f64]) {
-        let s = State::from_eta(eta, q, &vec![0.0; self.model.ndof()]);
-        let rot = s.attitude.to_rotation_matrix().into_inner();
-        kinematics::update(&self.model, &mut self.data, &s.position, &rot, q);
+        kinematics::update_eta(&self.model, &mut self.data, eta, q);
     }
 }
 
@@ -373,10 +371,8 @@ fn center_jacobians<'py>(
     let m = &model.model;
     let e = eta_arg(m, eta, "eta")?;
     let q = q_arg(m, q, "q")?;
-    let s = State::from_eta(&e, &q, &vec![0.0; m.ndof()]);
-    let rot = s.attitude.to_rotation_matrix().into_inner();
     let mut data = Data::new(m);
-    kinematics::update(m, &mut data, &s.position, &rot, &q);
+    kinematics::update_eta(m, &mut data, &e, &q);
     let (mut jg, mut jb) = (DMatrix::zeros(3, m.ndof()), DMatrix::zeros(3, m.ndof()));
     let (cg, cb) = redundancy::center_jacobians(m, &data, &mut jg, &mut jb);
     Ok((

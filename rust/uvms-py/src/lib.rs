@@ -165,9 +165,7 @@ impl PyModel {
     }
 
     fn configure(&mut self, eta: &[f64; 6], q: &[f64]) {
-        let s = State::from_eta(eta, q, &vec![0.0; self.model.ndof()]);
-        let rot = s.attitude.to_rotation_matrix().into_inner();
-        kinematics::update(&self.model, &mut self.data, &s.position, &rot, q);
+        kinematics::update_eta(&self.model, &mut self.data, eta, q);
     }
 }
 
