@@ -1,5 +1,6 @@
 //! Batch stepping from Rust alone, for profiling and thread-scaling checks:
-//! `cargo run --release --example profile_batch -- [substeps] [threads] [num_envs]`.
+//! `cargo run --release --example profile_batch -- [substeps] [threads] [num_envs] [steps]`
+//! (`steps` batched steps; default about 400,000 env steps in all).
 use uvms_core::batch::{Autoreset, Batch};
 use uvms_core::task::TaskConfig;
 use uvms_core::Model;
@@ -18,7 +19,7 @@ fn main() {
     };
     let model = Model::preset("paper-planar").unwrap();
     let mut b = Batch::new(model, cfg, n, threads, Autoreset::NextStep).unwrap();
-    let steps = (400_000 / n).max(20);
+    let steps = arg(4, (400_000 / n).max(20));
     let secs = b.bench(steps);
     println!(
         "{:.0} env steps/s ({threads} threads, substeps {substeps}, N = {n})",
