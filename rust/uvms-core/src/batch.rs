@@ -111,10 +111,12 @@ struct Slots<'a> {
 
 /// Batches smaller than this step on the calling thread (a pool hand-off costs more).
 const SEQUENTIAL_BELOW: usize = 8;
-/// Chunks of contiguous environments per thread in a parallel step, and the most chunks of
-/// one step (with more threads than this, some stay idle).
-const CHUNKS_PER_THREAD: usize = 32;
-const MAX_CHUNKS: usize = 64;
+/// A parallel step's threads claim runs of environments at run time, each a share
+/// `1 / (CLAIM_SHARE * threads)` of those not yet claimed and at least `MIN_CLAIM`:
+/// large runs first, small ones at the end, so the threads finish within a few
+/// environments of each other.
+const CLAIM_SHARE: usize = 2;
+const MIN_CLAIM: usize = 4;
 
 /// The per-environment arrays (structure of arrays).
 struct Arrays {
@@ -231,6 +233,10 @@ impl<'a> Chunk<'a> {
             out: o1,
         };
         (head, tail)
+    }
+
+    fn len(&self) -> usize {
+        self.models.len()
     }
 
     /// Step every environment of the chunk with worker scratch `w`.
@@ -634,48 +640,38 @@ impl Batch {
             whole.step(&sh, &mut w, dims);
             return Ok(());
         }
-        // The calling thread and `nw - 1` pool workers step a few large contiguous chunks
-        // each, by the same sequential loop; the caller takes chunks from the front, the
-        // workers from the back, so that an environment is usually stepped by the same
-        // thread (and its data stays in that core's cache) from step to step. The caller
-        // works instead of sleeping, and the workers are kept awake between steps
-        // (`keep_warm`): waking a sleeping thread costs 0.1-1 ms on a virtual machine.
+        // The calling thread and `nw - 1` pool workers claim contiguous runs of
+        // environments and step each by the same sequential loop; the caller claims from
+        // the front, the workers from the back, so that an environment is usually stepped
+        // by the same thread (and its data stays in that core's cache) from step to step.
+        // Runs shrink as the unclaimed middle does (guided scheduling), so no thread waits
+        // long for another's last run. The caller works instead of sleeping, and the
+        // workers are kept awake between steps (`keep_warm`): waking a sleeping thread
+        // costs 0.1-1 ms on a virtual machine.
         let nw = self.pool.current_num_threads();
-        let per = (MAX_CHUNKS / nw).clamp(1, CHUNKS_PER_THREAD);
-        let c = n.div_ceil((per * nw).min(MAX_CHUNKS)).max(1);
-        let mut rest = Some(whole);
-        let slots: [Mutex<Option<Chunk<'_>>>; MAX_CHUNKS] = std::array::from_fn(|_| {
-            Mutex::new(match rest.take() {
-                Some(r) if !r.models.is_empty() => {
-                    let (head, tail) = r.split_at(c, dims);
-                    rest = Some(tail);
-                    Some(head)
-                }
-                _ => None,
-            })
-        });
-        let count = n.div_ceil(c);
-        let queue = Mutex::new(0..count);
+        let unclaimed = Mutex::new(Some(whole));
         let finished = AtomicUsize::new(0);
         let pool = &self.pool;
         let run = |from_front: bool| loop {
-            let next = {
-                let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
-                if from_front {
-                    q.next()
+            let claimed = {
+                let mut g = unclaimed.lock().unwrap_or_else(|e| e.into_inner());
+                let Some(rest) = g.take() else { break };
+                let len = rest.len();
+                let k = (len / (CLAIM_SHARE * nw)).max(MIN_CLAIM).min(len);
+                let (mine, left) = if from_front {
+                    rest.split_at(k, dims)
                 } else {
-                    q.next_back()
-                }
+                    let (left, mine) = rest.split_at(len - k, dims);
+                    (mine, left)
+                };
+                *g = (left.len() > 0).then_some(left);
+                mine
             };
-            let Some(k) = next else { break };
-            // Counted even if the chunk panics, so that the caller's wait below ends and
+            // Counted even if the run panics, so that the caller's wait below ends and
             // the scope passes the panic on (instead of spinning forever).
-            let _done = Finished(&finished);
-            let chunk = slots[k].lock().ok().and_then(|mut g| g.take());
-            if let Some(chunk) = chunk {
-                let mut w = lock(workers, pool.current_thread_index());
-                chunk.step(&sh, &mut w, dims);
-            }
+            let _done = Finished(&finished, claimed.len());
+            let mut w = lock(workers, pool.current_thread_index());
+            claimed.step(&sh, &mut w, dims);
         };
         let epoch = self.epoch.fetch_add(1, Ordering::AcqRel) + 1;
         let gap = self
@@ -688,7 +684,7 @@ impl Batch {
             run(true);
             // Wait for the workers' last chunks here, awake, rather than asleep in the
             // scope's latch.
-            while finished.load(Ordering::Acquire) < count {
+            while finished.load(Ordering::Acquire) < n {
                 std::hint::spin_loop();
             }
         });
@@ -815,12 +811,13 @@ fn lock(workers: &[Padded], index: Option<usize>) -> std::sync::MutexGuard<'_, W
     workers[i].0.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Marks one chunk of a parallel step as finished when dropped (also on a panic).
-struct Finished<'a>(&'a AtomicUsize);
+/// Counts a claimed run of environments (its length) as finished when dropped (also on a
+/// panic).
+struct Finished<'a>(&'a AtomicUsize, usize);
 
 impl Drop for Finished<'_> {
     fn drop(&mut self) {
-        self.0.fetch_add(1, Ordering::AcqRel);
+        self.0.fetch_add(self.1, Ordering::AcqRel);
     }
 }
 
