@@ -390,6 +390,43 @@ def test_buffer_misuse_raises_value_error():
         UVMSVectorEnv(2, substeps=True)
 
 
+@pytest.mark.parametrize("mode", MODES)
+def test_step_writes_every_row_and_returned_arrays_stay_valid(mode):
+    """The native step fills every row of obs/reward/flags/info (also for environments
+    being autoreset), so copy=True can hand out fresh arrays without a copy: results of
+    earlier steps must not change afterwards."""
+    env, twin = (UVMSVectorEnv(5, autoreset_mode=mode, **SHORT) for _ in range(2))
+    env.reset(seed=1)
+    twin.reset(seed=1)
+    n, od, ni = 5, env.batch.obs_dim, len(env.info_fields)
+    tip = env.info_fields.index("tip_error")
+    kept, ended = [], 0
+    for a in actions_for(env.action_space, 40):
+        # Poisoned buffers: any row the native step skipped would keep its NaN / True.
+        obs_b, rew_b = np.full((n, od), np.nan, np.float32), np.full(n, np.nan)
+        term_b, trunc_b, info_b = (
+            np.ones(n, np.bool_),
+            np.ones(n, np.bool_),
+            np.full((n, ni), np.nan),
+        )
+        finals = np.zeros((n, od), np.float32), np.zeros((n, ni)), np.zeros(n, np.bool_)
+        twin.batch.step(a, obs_b, rew_b, term_b, trunc_b, info_b, *finals)
+        obs, reward, terminated, truncated, info = env.step(a)
+        assert np.isfinite(obs_b).all() and np.isfinite(rew_b).all() and np.isfinite(info_b).all()
+        np.testing.assert_array_equal(obs_b, obs)
+        np.testing.assert_array_equal(rew_b, reward)
+        np.testing.assert_array_equal(term_b, terminated)
+        np.testing.assert_array_equal(trunc_b, truncated)
+        np.testing.assert_array_equal(info_b[:, tip], info["tip_error"])
+        ended += int((terminated | truncated).sum())
+        kept.append((obs, reward, info["tip_error"], obs.copy(), reward.copy(), info_b[:, tip]))
+    assert ended > 0  # episodes ended and were autoreset within the run
+    for obs, reward, tip_error, obs0, reward0, tip0 in kept:
+        np.testing.assert_array_equal(obs, obs0)
+        np.testing.assert_array_equal(reward, reward0)
+        np.testing.assert_array_equal(tip_error, tip0)
+
+
 PAPER_TASK = {
     "dx_range": [3.0, 3.0],
     "dz_range": [2.0, 2.0],

@@ -104,19 +104,19 @@ class StepBuffers:
     def reset(self, seeds: list[int | None], mask: np.ndarray | None = None) -> None:
         self.batch.reset(self.obs, self.info, seeds, mask)
 
-    def step(self, actions: np.ndarray) -> None:
-        """One native step of every environment (GIL released) into these arrays."""
-        self.batch.step(
-            actions,
-            self.obs,
-            self.reward,
-            self.terminated,
-            self.truncated,
-            self.info,
-            self.final_obs,
-            self.final_info,
-            self.ended,
-        )
+    def step(self, actions: np.ndarray, fresh: bool = False) -> None:
+        """One native step of every environment (GIL released) into these arrays.
+
+        ``fresh``: write ``obs``, ``reward``, ``terminated``, ``truncated`` and ``info``
+        into new arrays (the native step writes every row of them), so that the results of
+        earlier steps, handed out without a copy, stay as they were. The buffers are
+        replaced only when the step succeeds.
+        """
+        out = (self.obs, self.reward, self.terminated, self.truncated, self.info)
+        if fresh:
+            out = tuple(np.empty_like(x) for x in out)
+        self.batch.step(actions, *out, self.final_obs, self.final_info, self.ended)
+        self.obs, self.reward, self.terminated, self.truncated, self.info = out
 
 
 class UVMSVectorEnv(VectorEnv):
@@ -188,10 +188,11 @@ class UVMSVectorEnv(VectorEnv):
         """The native batch (for native policies such as the paper's controller)."""
         return self._batch
 
-    def _infos(self, rows: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
-        """Gymnasium's vector info: one (N,) array per field (columns of one copy of the
-        native info matrix) and its ``_field`` mask (one array shared by all fields)."""
-        data = rows.copy()
+    def _infos(self, rows: np.ndarray, mask: np.ndarray, copy: bool = True) -> dict[str, Any]:
+        """Gymnasium's vector info: one (N,) array per field (columns of the native info
+        matrix, or of one copy of it) and its ``_field`` mask (one array shared by all
+        fields)."""
+        data = rows.copy() if copy else rows
         infos: dict[str, Any] = {}
         for k, name, flag in self._info_spec:
             infos[name] = data[:, k] != 0 if flag else data[:, k]
@@ -232,8 +233,10 @@ class UVMSVectorEnv(VectorEnv):
     def step(self, actions: Any):
         acts = as_actions(actions, (self.num_envs, self._batch.action_dim))
         b = self._buf
-        b.step(acts)
-        infos = self._infos(b.info, self._all)
+        # With copy=True every step writes into new arrays, which are then returned as
+        # they are: no copy of the results on the (serial) Python side.
+        b.step(acts, fresh=self.copy)
+        infos = self._infos(b.info, self._all, copy=not self.copy)
         if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP and b.ended.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(b.ended):
@@ -244,8 +247,6 @@ class UVMSVectorEnv(VectorEnv):
             infos["_final_info"] = b.ended.copy()
         if self.render_mode == "human":
             self.render()
-        if self.copy:
-            return b.obs.copy(), b.reward.copy(), b.terminated.copy(), b.truncated.copy(), infos
         return b.obs, b.reward, b.terminated, b.truncated, infos
 
     def render(self):
