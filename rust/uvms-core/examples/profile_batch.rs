@@ -1,8 +1,9 @@
 //! Batch stepping from Rust alone, for profiling and thread-scaling checks:
-//! `cargo run --release --example profile_batch -- [substeps] [threads] [num_envs] [steps]`
-//! (`steps` batched steps; default about 400,000 env steps in all).
+//! `cargo run --release --example profile_batch -- [substeps] [threads] [num_envs] [steps]
+//! [action_mode]` (`steps` batched steps, default about 400,000 env steps in all;
+//! `action_mode` torque, residual or nullspace, default torque).
 use uvms_core::batch::{Autoreset, Batch};
-use uvms_core::task::TaskConfig;
+use uvms_core::task::{ActionMode, TaskConfig};
 use uvms_core::Model;
 
 fn main() {
@@ -13,8 +14,13 @@ fn main() {
             .unwrap_or(d)
     };
     let (substeps, threads, n) = (arg(1, 2), arg(2, 1), arg(3, 1024));
+    let action_mode = std::env::args()
+        .nth(5)
+        .map_or(Ok(ActionMode::Torque), |s| s.parse())
+        .unwrap();
     let cfg = TaskConfig {
         substeps,
+        action_mode,
         ..TaskConfig::default()
     };
     let model = Model::preset("paper-planar").unwrap();

@@ -366,7 +366,8 @@ pub struct ResolveInfo {
     /// Task-error norms: position (m) and orientation (rad) of the selected rows.
     pub task_position_error: f64,
     pub task_orientation_error: f64,
-    /// Smallest singular value of the task Jacobian, and the DLS damping λ² used.
+    /// Smallest singular value of the task Jacobian (NaN where it was not computed, see
+    /// [`RedundancyResolver::sigma_min_always`]), and the DLS damping λ² used.
     pub sigma_min: f64,
     pub damping: f64,
 }
@@ -376,6 +377,11 @@ pub struct ResolveInfo {
 pub struct RedundancyResolver {
     pub config: ResolverConfig,
     pub index: PerformanceIndex,
+    /// Compute σ_min for [`ResolveInfo::sigma_min`] at every resolve (default). When
+    /// `false`, it is computed only where the damping needs it (σ_min < σ₀) and reported
+    /// as NaN elsewhere: an eigen-decomposition per resolve was 40 % of a controller step,
+    /// and the batch's controllers do not report it. The result ζ_d is the same.
+    pub sigma_min_always: bool,
     rows: Vec<usize>,
     data: Data,
     jac6: DMatrix<f64>,
@@ -401,6 +407,7 @@ impl RedundancyResolver {
         Ok(Self {
             index: PerformanceIndex::new(model, config.weights.clone())?,
             config,
+            sigma_min_always: true,
             rows,
             data: Data::new(model),
             jac6: DMatrix::zeros(6, n),
@@ -537,16 +544,28 @@ impl RedundancyResolver {
                 padded[(a, b)] = self.jjt[(a, b)];
             }
         }
-        let sigma_min = SymmetricEigen::new(padded)
-            .eigenvalues
-            .min()
-            .max(0.0)
-            .sqrt();
+        // Away from singularities σ_min ≥ σ₀, i.e. J Jᵀ − σ₀² I is positive definite, and
+        // there is no damping: a 6x6 Cholesky decides that at a fraction of the cost of
+        // the eigen-decomposition that σ_min itself needs.
         let dls = &self.config.dls;
-        let damping = if sigma_min < dls.threshold {
-            (1.0 - (sigma_min / dls.threshold).powi(2)) * dls.max_damping.powi(2)
+        let t2 = dls.threshold * dls.threshold;
+        let undamped = !self.sigma_min_always
+            && t2 < trace + 1.0
+            && (padded - Matrix6::identity() * t2).cholesky().is_some();
+        let (sigma_min, damping) = if undamped {
+            (f64::NAN, 0.0)
         } else {
-            0.0
+            let sigma_min = SymmetricEigen::new(padded)
+                .eigenvalues
+                .min()
+                .max(0.0)
+                .sqrt();
+            let damping = if sigma_min < dls.threshold {
+                (1.0 - (sigma_min / dls.threshold).powi(2)) * dls.max_damping.powi(2)
+            } else {
+                0.0
+            };
+            (sigma_min, damping)
         };
         for a in 0..m {
             self.jjt[(a, a)] += damping;

@@ -492,3 +492,62 @@ fn reference_integrator_substeps_the_stiff_null_space_flow() {
     assert!((a.position - b.position).norm() < 1e-6);
     assert!(a.eta()[4].abs() < 2f64.to_radians());
 }
+
+#[test]
+fn sigma_min_on_demand_gives_the_same_rates() {
+    // The batch's controllers compute σ_min only where the DLS damping needs it (a
+    // Cholesky test of J Jᵀ − σ₀² I decides). The rates and the damping must be those of
+    // the resolver that always computes it: at random configurations (undamped) and at a
+    // singular task (damped), for the paper's proposed resolver and plain IK.
+    let model = Model::preset("paper-planar").unwrap();
+    let setup = uvms_core::paper::PaperSetup::new(&model);
+    let mut rng = Rng(11);
+    let (mut undamped, mut damped) = (0, 0);
+    for (cfg, rows) in [
+        (
+            setup.resolver(&model, uvms_core::paper::Method::Proposed),
+            None,
+        ),
+        (ResolverConfig::inverse_kinematics(&model, 0.0), None),
+        (
+            ResolverConfig::inverse_kinematics(&model, 0.0),
+            Some(vec![0, 1, 2, 4]),
+        ),
+    ] {
+        let mut cfg = cfg;
+        if let Some(rows) = rows {
+            cfg.task_rows = rows;
+        }
+        let mut always = RedundancyResolver::new(&model, cfg.clone()).unwrap();
+        let mut on_demand = RedundancyResolver::new(&model, cfg).unwrap();
+        on_demand.sigma_min_always = false;
+        for _ in 0..40 {
+            let (c, _, _) = random_state(&model, &mut rng);
+            let rot = c.att.to_rotation_matrix().into_inner();
+            let mut data = Data::new(&model);
+            kinematics::update(&model, &mut data, &c.pos, &rot, &c.q);
+            let mut target = TipTrajectory::hold(kinematics::end_effector(&model, &data)).at(0.0);
+            target.position += Vector3::new(0.05, 0.0, -0.03);
+            target.linear_velocity = Vector3::new(0.1, 0.0, -0.1);
+            let (mut z1, mut z2) = (vec![0.0; model.ndof()], vec![0.0; model.ndof()]);
+            let a = always.resolve(&model, &c.pos, &rot, &c.q, &target, &mut z1);
+            let b = on_demand.resolve(&model, &c.pos, &rot, &c.q, &target, &mut z2);
+            let (a, b) = (a.unwrap(), b.unwrap());
+            assert_eq!(z1, z2);
+            assert_eq!(a.damping, b.damping);
+            assert!(a.sigma_min.is_finite());
+            if a.damping > 0.0 {
+                damped += 1;
+                assert_eq!(a.sigma_min, b.sigma_min);
+            } else {
+                undamped += 1;
+                assert!(a.sigma_min >= 0.05);
+                assert!(b.sigma_min.is_nan(), "not computed: {}", b.sigma_min);
+            }
+        }
+    }
+    assert!(
+        undamped >= 40 && damped >= 40,
+        "{undamped} undamped, {damped} damped"
+    );
+}
