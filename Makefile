@@ -26,6 +26,7 @@ demo: build
 lint: $(STAMP)
 	cargo fmt --all --check
 	cargo clippy --workspace --all-targets -- -D warnings
+	RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps -q
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 

@@ -110,7 +110,7 @@ impl Simulation {
 /// Every parameter of the reproduction, with its reason.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PaperSetup {
-    /// Initial joint angles, rad: 20°, 70°, −60° [paper].
+    /// Initial joint angles, rad: 20°, 70°, −60° (paper).
     pub q0: Vec<f64>,
     /// κ (Eq. 24), 1/s, for Han's and the proposed index alike. 135/s makes Han's index
     /// pitch the vehicle to −35° at t = 5 s with joints 2 and 3 past 100° and −90°, as the
@@ -138,15 +138,15 @@ pub struct PaperSetup {
     pub loop_config: LoopConfig,
     /// Record every this many control steps (the summary uses every step).
     pub record_every: usize,
-    /// Durations, s: Simulation 1 10 s; Simulation 2 the 6 s move [paper] plus 2 s hold.
+    /// Durations, s: Simulation 1 10 s; Simulation 2 the 6 s move (paper) plus 2 s hold.
     pub hold_duration: f64,
     pub track_move_time: f64,
     pub track_duration: f64,
-    /// The tool's displacement (earth frame, m) [paper] and turn about earth y (rad) [paper].
+    /// The tool's displacement (earth frame, m) (paper) and turn about earth y (rad) (paper).
     pub track_delta: [f64; 3],
     pub track_turn: f64,
     pub track_scaling: TimeScaling,
-    /// The object of Simulation 2: 10 kg [paper], zero displaced volume (assumed: the
+    /// The object of Simulation 2: 10 kg (paper), zero displaced volume (assumed: the
     /// worst case, its whole weight acts).
     pub payload_mass: f64,
     pub payload_volume: f64,

@@ -256,7 +256,7 @@ fn project(
 }
 
 /// Inverse of the right Jacobian of SO(3) at rotation vector `phi`:
-/// d/dt log(R) = J_r⁻¹(φ) ω for Ṙ = R [ω]×.
+/// d/dt log(R) = J_r⁻¹(φ) ω for Ṙ = R (ω×).
 pub fn right_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
     let th2 = phi.norm_squared();
     let k = skew(phi);
