@@ -105,7 +105,7 @@ struct Slots<'a> {
     zeta: &'a mut [f64],
     prev_action: &'a mut [f64],
     thrust: &'a mut [f64],
-    controller: &'a mut Option<ClosedLoop>,
+    controller: &'a mut Option<Box<ClosedLoop>>,
     meta: &'a mut Meta,
 }
 
@@ -130,8 +130,10 @@ struct Arrays {
     prev_action: Vec<f64>,
     /// (N, k) thrusts applied in the last step, N.
     thrust: Vec<f64>,
-    /// The paper's controller per environment (controller modes only).
-    controllers: Vec<Option<ClosedLoop>>,
+    /// The paper's controller per environment (controller modes only). Boxed: a `None`
+    /// slot is one word, so the torque-mode step does not stride over 5.6 kB per
+    /// environment to read it.
+    controllers: Vec<Option<Box<ClosedLoop>>>,
     meta: Vec<Meta>,
 }
 
@@ -184,7 +186,7 @@ struct Chunk<'a> {
     zeta: &'a mut [f64],
     prev_action: &'a mut [f64],
     thrust: &'a mut [f64],
-    controllers: &'a mut [Option<ClosedLoop>],
+    controllers: &'a mut [Option<Box<ClosedLoop>>],
     meta: &'a mut [Meta],
     actions: &'a [f32],
     out: StepBuffers<'a>,
@@ -417,7 +419,7 @@ impl Batch {
         let action_dim = cfg.action_dim(&model);
         let controllers = if cfg.uses_controller() {
             let c = controller(&model, &cfg).map_err(|e| format!("controller: {e}"))?;
-            vec![Some(c); num_envs]
+            vec![Some(Box::new(c)); num_envs]
         } else {
             vec![None; num_envs]
         };
