@@ -390,41 +390,82 @@ def test_buffer_misuse_raises_value_error():
         UVMSVectorEnv(2, substeps=True)
 
 
+def _snapshot(x):
+    """A deep copy of a step's or reset's results (arrays, dicts, object arrays)."""
+    if isinstance(x, dict):
+        return {k: _snapshot(v) for k, v in x.items()}
+    if isinstance(x, (tuple, list)):
+        return type(x)(_snapshot(v) for v in x)
+    if isinstance(x, np.ndarray) and x.dtype == object:
+        out = np.empty(len(x), dtype=object)
+        for i, v in enumerate(x):
+            out[i] = _snapshot(v)
+        return out
+    return x.copy() if isinstance(x, np.ndarray) else x
+
+
+def _assert_same(a, b, where):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, (tuple, list)) or (isinstance(a, np.ndarray) and a.dtype == object):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_array_equal(a, b, err_msg=where)
+    else:
+        assert a == b or (a is None and b is None), where
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_step_writes_every_row_and_returned_arrays_stay_valid(mode):
     """The native step fills every row of obs/reward/flags/info (also for environments
-    being autoreset), so copy=True can hand out fresh arrays without a copy: results of
-    earlier steps must not change afterwards."""
-    env, twin = (UVMSVectorEnv(5, autoreset_mode=mode, **SHORT) for _ in range(2))
-    env.reset(seed=1)
+    being autoreset, and on the parallel path), so copy=True can hand out fresh arrays
+    without a copy: nothing returned by a step or reset may change afterwards, through
+    later steps, autoresets, masked or full resets."""
+    n = 13  # above the sequential threshold: two threads claim runs of environments
+    env, twin = (UVMSVectorEnv(n, num_threads=2, autoreset_mode=mode, **SHORT) for _ in range(2))
+    first = env.reset(seed=1)
+    kept = [(first, _snapshot(first))]
     twin.reset(seed=1)
-    n, od, ni = 5, env.batch.obs_dim, len(env.info_fields)
-    tip = env.info_fields.index("tip_error")
-    kept, ended = [], 0
-    for a in actions_for(env.action_space, 40):
+    od, ni = env.batch.obs_dim, len(env.info_fields)
+    ended = 0
+    for k, a in enumerate(actions_for(env.action_space, 40)):
+        if k in (12, 27):
+            mask = np.zeros(n, np.bool_)
+            mask[[2, 7]] = True
+            for m in (mask, None):  # masked, then full reset, of both
+                opts = {} if m is None else {"options": {"reset_mask": m}}
+                r = env.reset(seed=5, **opts)
+                twin.reset(seed=5, **opts)
+                kept.append((r, _snapshot(r)))
         # Poisoned buffers: any row the native step skipped would keep its NaN / True.
         obs_b, rew_b = np.full((n, od), np.nan, np.float32), np.full(n, np.nan)
-        term_b, trunc_b, info_b = (
-            np.ones(n, np.bool_),
-            np.ones(n, np.bool_),
-            np.full((n, ni), np.nan),
-        )
+        term_b, trunc_b = np.ones(n, np.bool_), np.ones(n, np.bool_)
+        info_b = np.full((n, ni), np.nan)
         finals = np.zeros((n, od), np.float32), np.zeros((n, ni)), np.zeros(n, np.bool_)
         twin.batch.step(a, obs_b, rew_b, term_b, trunc_b, info_b, *finals)
-        obs, reward, terminated, truncated, info = env.step(a)
+        out = env.step(a)
+        obs, reward, terminated, truncated, info = out
         assert np.isfinite(obs_b).all() and np.isfinite(rew_b).all() and np.isfinite(info_b).all()
-        np.testing.assert_array_equal(obs_b, obs)
-        np.testing.assert_array_equal(rew_b, reward)
-        np.testing.assert_array_equal(term_b, terminated)
-        np.testing.assert_array_equal(trunc_b, truncated)
-        np.testing.assert_array_equal(info_b[:, tip], info["tip_error"])
+        for got, want in [
+            (obs, obs_b),
+            (reward, rew_b),
+            (terminated, term_b),
+            (truncated, trunc_b),
+        ]:
+            np.testing.assert_array_equal(got, want)
+        for j, name in enumerate(env.info_fields):
+            np.testing.assert_array_equal(info[name], info_b[:, j].astype(info[name].dtype))
         ended += int((terminated | truncated).sum())
-        kept.append((obs, reward, info["tip_error"], obs.copy(), reward.copy(), info_b[:, tip]))
+        kept.append((out, _snapshot(out)))
     assert ended > 0  # episodes ended and were autoreset within the run
-    for obs, reward, tip_error, obs0, reward0, tip0 in kept:
-        np.testing.assert_array_equal(obs, obs0)
-        np.testing.assert_array_equal(reward, reward0)
-        np.testing.assert_array_equal(tip_error, tip0)
+    if mode == AutoresetMode.SAME_STEP:
+        assert any("final_info" in out[4] for out, _ in kept if len(out) == 5)
+    for i, (out, snap) in enumerate(kept):
+        _assert_same(out, snap, f"result {i}")
 
 
 PAPER_TASK = {

@@ -101,8 +101,17 @@ class StepBuffers:
         self.final_info = np.zeros((n, ni), np.float64)
         self.ended = np.zeros(n, np.bool_)
 
-    def reset(self, seeds: list[int | None], mask: np.ndarray | None = None) -> None:
-        self.batch.reset(self.obs, self.info, seeds, mask)
+    def reset(
+        self, seeds: list[int | None], mask: np.ndarray | None = None, fresh: bool = False
+    ) -> None:
+        """Reset the environments in ``mask`` (all if None) into ``obs`` and ``info``.
+
+        ``fresh``: into copies of them (rows outside the mask keep their values), swapped
+        in when the reset succeeds, so that arrays handed out earlier stay as they were.
+        """
+        obs, info = (self.obs.copy(), self.info.copy()) if fresh else (self.obs, self.info)
+        self.batch.reset(obs, info, seeds, mask)
+        self.obs, self.info = obs, info
 
     def step(self, actions: np.ndarray, fresh: bool = False) -> None:
         """One native step of every environment (GIL released) into these arrays.
@@ -223,12 +232,11 @@ class UVMSVectorEnv(VectorEnv):
         if options:
             raise ValueError(f"options: unknown keys {sorted(options)}; expected 'reset_mask'")
         b = self._buf
-        b.reset(seeds, mask)
+        b.reset(seeds, mask, fresh=self.copy)
         shown = self._all if mask is None else mask
-        obs = b.obs.copy() if self.copy else b.obs
         if self.render_mode == "human":
             self.render()
-        return obs, self._infos(b.info, shown)
+        return b.obs, self._infos(b.info, shown, copy=not self.copy)
 
     def step(self, actions: Any):
         acts = as_actions(actions, (self.num_envs, self._batch.action_dim))
@@ -241,10 +249,12 @@ class UVMSVectorEnv(VectorEnv):
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(b.ended):
                 final_obs[i] = b.final_obs[i].copy()
+            # One copy of the mask for all of them (the buffer changes with the next step).
+            ended = b.ended.copy()
             infos["final_obs"] = final_obs
-            infos["_final_obs"] = b.ended.copy()
-            infos["final_info"] = self._infos(b.final_info, b.ended)
-            infos["_final_info"] = b.ended.copy()
+            infos["_final_obs"] = ended
+            infos["final_info"] = self._infos(b.final_info, ended)
+            infos["_final_info"] = ended
         if self.render_mode == "human":
             self.render()
         return b.obs, b.reward, b.terminated, b.truncated, infos
