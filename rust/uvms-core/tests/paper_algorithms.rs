@@ -497,31 +497,23 @@ fn reference_integrator_substeps_the_stiff_null_space_flow() {
 fn sigma_min_on_demand_gives_the_same_rates() {
     // The batch's controllers compute σ_min only where the DLS damping needs it (a
     // Cholesky test of J Jᵀ − σ₀² I decides). The rates and the damping must be those of
-    // the resolver that always computes it: at random configurations (undamped) and at a
-    // singular task (damped), for the paper's proposed resolver and plain IK.
+    // the resolver that always computes it, for the paper's proposed resolver, plain IK
+    // and a singular task, at random configurations, with the threshold σ₀ swept around
+    // each configuration's own σ_min (far below, just below, just above, far above).
     let model = Model::preset("paper-planar").unwrap();
     let setup = uvms_core::paper::PaperSetup::new(&model);
     let mut rng = Rng(11);
     let (mut undamped, mut damped) = (0, 0);
-    for (cfg, rows) in [
-        (
-            setup.resolver(&model, uvms_core::paper::Method::Proposed),
-            None,
-        ),
-        (ResolverConfig::inverse_kinematics(&model, 0.0), None),
-        (
-            ResolverConfig::inverse_kinematics(&model, 0.0),
-            Some(vec![0, 1, 2, 4]),
-        ),
-    ] {
-        let mut cfg = cfg;
-        if let Some(rows) = rows {
-            cfg.task_rows = rows;
-        }
+    let mut singular = ResolverConfig::inverse_kinematics(&model, 0.0);
+    singular.task_rows = vec![0, 1, 2, 4];
+    let configs = [
+        setup.resolver(&model, uvms_core::paper::Method::Proposed),
+        ResolverConfig::inverse_kinematics(&model, 0.0),
+        singular,
+    ];
+    for cfg in configs {
         let mut always = RedundancyResolver::new(&model, cfg.clone()).unwrap();
-        let mut on_demand = RedundancyResolver::new(&model, cfg).unwrap();
-        on_demand.sigma_min_always = false;
-        for _ in 0..40 {
+        for _ in 0..20 {
             let (c, _, _) = random_state(&model, &mut rng);
             let rot = c.att.to_rotation_matrix().into_inner();
             let mut data = Data::new(&model);
@@ -529,25 +521,51 @@ fn sigma_min_on_demand_gives_the_same_rates() {
             let mut target = TipTrajectory::hold(kinematics::end_effector(&model, &data)).at(0.0);
             target.position += Vector3::new(0.05, 0.0, -0.03);
             target.linear_velocity = Vector3::new(0.1, 0.0, -0.1);
-            let (mut z1, mut z2) = (vec![0.0; model.ndof()], vec![0.0; model.ndof()]);
-            let a = always.resolve(&model, &c.pos, &rot, &c.q, &target, &mut z1);
-            let b = on_demand.resolve(&model, &c.pos, &rot, &c.q, &target, &mut z2);
-            let (a, b) = (a.unwrap(), b.unwrap());
-            assert_eq!(z1, z2);
-            assert_eq!(a.damping, b.damping);
-            assert!(a.sigma_min.is_finite());
-            if a.damping > 0.0 {
-                damped += 1;
-                assert_eq!(a.sigma_min, b.sigma_min);
-            } else {
-                undamped += 1;
-                assert!(a.sigma_min >= 0.05);
-                assert!(b.sigma_min.is_nan(), "not computed: {}", b.sigma_min);
+            let mut z = vec![0.0; model.ndof()];
+            let sigma = always
+                .resolve(&model, &c.pos, &rot, &c.q, &target, &mut z)
+                .unwrap()
+                .sigma_min;
+            assert!(sigma.is_finite() && sigma >= 0.0);
+            for (threshold, below) in [
+                (0.0, false),
+                (0.5 * sigma, false),
+                (sigma * (1.0 - 1e-9), false),
+                (sigma * (1.0 + 1e-9), true),
+                (2.0 * sigma, true),
+                (0.9, sigma < 0.9),
+            ] {
+                if sigma == 0.0 && threshold == 0.0 {
+                    continue; // σ_min = σ₀ = 0: no damping, either way
+                }
+                let mut cfg = cfg.clone();
+                cfg.dls.threshold = threshold;
+                let mut a = RedundancyResolver::new(&model, cfg.clone()).unwrap();
+                let mut b = RedundancyResolver::new(&model, cfg).unwrap();
+                b.sigma_min_always = false;
+                let (mut z1, mut z2) = (vec![0.0; model.ndof()], vec![0.0; model.ndof()]);
+                let ra = a.resolve(&model, &c.pos, &rot, &c.q, &target, &mut z1);
+                let rb = b.resolve(&model, &c.pos, &rot, &c.q, &target, &mut z2);
+                let (ra, rb) = match (ra, rb) {
+                    (Ok(ra), Ok(rb)) => (ra, rb),
+                    (Err(_), Err(_)) => continue, // singular and undamped: an error both ways
+                    (ra, rb) => panic!("σ₀ {threshold}: {ra:?} vs {rb:?}"),
+                };
+                assert_eq!(z1, z2, "σ_min {sigma}, σ₀ {threshold}");
+                assert_eq!(ra.damping, rb.damping, "σ_min {sigma}, σ₀ {threshold}");
+                assert_eq!(ra.damping > 0.0, below, "σ_min {sigma}, σ₀ {threshold}");
+                if below {
+                    damped += 1;
+                    assert_eq!(ra.sigma_min, rb.sigma_min);
+                } else {
+                    undamped += 1;
+                    assert!(rb.sigma_min.is_nan(), "not computed: {}", rb.sigma_min);
+                }
             }
         }
     }
     assert!(
-        undamped >= 40 && damped >= 40,
+        undamped >= 100 && damped >= 100,
         "{undamped} undamped, {damped} damped"
     );
 }
