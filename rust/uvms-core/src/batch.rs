@@ -675,14 +675,18 @@ impl Batch {
             let mut w = lock(workers, pool.current_thread_index());
             claimed.step(&sh, &mut w, dims);
         };
-        let epoch = self.epoch.fetch_add(1, Ordering::AcqRel) + 1;
         let gap = self
             .last_step_end
             .map_or(std::time::Duration::MAX, |t| t.elapsed());
+        let epoch_counter = &self.epoch;
+        let mut epoch = 0;
         self.pool.in_place_scope(|scope| {
             for _ in 1..nw {
                 scope.spawn(|_| run(false));
             }
+            // Release the workers spinning in `keep_warm` only now that their jobs are
+            // queued: they find them at once instead of going to sleep in between.
+            epoch = epoch_counter.fetch_add(1, Ordering::AcqRel) + 1;
             run(true);
             // Wait for the workers' last chunks here, awake, rather than asleep in the
             // scope's latch.
