@@ -688,7 +688,7 @@ impl Batch {
             // queued: they find them at once instead of going to sleep in between.
             epoch = epoch_counter.fetch_add(1, Ordering::AcqRel) + 1;
             run(true);
-            // Wait for the workers' last chunks here, awake, rather than asleep in the
+            // Wait for the workers' last runs here, awake, rather than asleep in the
             // scope's latch.
             while finished.load(Ordering::Acquire) < n {
                 std::hint::spin_loop();
