@@ -98,7 +98,9 @@ pub struct Model {
     pub spec: ModelSpec,
     pub env: Environment,
     pub bodies: Vec<Body>,
-    pub joints: Vec<Joint>,
+    /// Shared by the clones of a model (a batch's environments vary only the bodies,
+    /// cylinders, damping and current): one copy in the cache for all of them.
+    pub joints: std::sync::Arc<[Joint]>,
     /// Link cylinders (index `i` belongs to body `i + 1`).
     pub cylinders: Vec<Cylinder>,
     /// Vehicle linear damping −diag(X_u ...), ≥ 0.
@@ -109,7 +111,8 @@ pub struct Model {
     pub free_vehicle: Vec<usize>,
     /// End-effector frame in the last link frame (vehicle frame when there is no arm).
     pub tip: Pose,
-    pub thrusters: Thrusters,
+    /// Shared by the clones of a model, as `joints`.
+    pub thrusters: std::sync::Arc<Thrusters>,
 }
 
 fn v3(a: [f64; 3]) -> Vector3<f64> {
@@ -456,10 +459,10 @@ impl Model {
             quadratic_damping: Vector6::from(v.quadratic_damping),
             free_vehicle,
             bodies,
-            joints,
+            joints: joints.into(),
             cylinders,
             tip,
-            thrusters,
+            thrusters: thrusters.into(),
             spec,
         })
     }

@@ -401,10 +401,10 @@ pub fn obs_bounds(model: &Model, cfg: &TaskConfig, action_dim: usize) -> (Vec<f3
     for _ in &model.free_vehicle {
         push(-speed, speed);
     }
-    for j in &model.joints {
+    for j in model.joints.iter() {
         push(j.lower - step - noise - 1e-3, j.upper + step + noise + 1e-3);
     }
-    for _ in &model.joints {
+    for _ in model.joints.iter() {
         push(-speed, speed);
     }
     for &i in &model.free_vehicle {
