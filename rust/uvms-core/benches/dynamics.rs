@@ -5,7 +5,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
-use uvms_core::{dynamics, kinematics, Data, Integrator, Model, State, Stepper};
+use uvms_core::{dynamics, kinematics, Data, DynamicsError, Integrator, Model, State, Stepper};
 
 fn bench(c: &mut Criterion) {
     for name in ["paper-planar", "paper-6dof"] {
@@ -17,26 +17,19 @@ fn bench(c: &mut Criterion) {
         let mut data = Data::new(&model);
         let mut out = vec![0.0; n];
         let rot = s0.attitude.to_rotation_matrix().into_inner();
-        c.bench_function(&format!("{name}/forward_dynamics"), |b| {
-            b.iter(|| {
-                kinematics::update(&model, &mut data, &s0.position, &rot, s0.q.as_slice());
-                dynamics::forward(
-                    &model,
-                    &mut data,
-                    black_box(s0.zeta.as_slice()),
-                    &tau,
-                    &mut out,
-                )
-                .unwrap();
-                black_box(&out);
-            })
-        });
-
+        // The dispatching entry point (the planar path for `paper-planar`), and for the
+        // planar model the general spatial algorithms beside it.
+        type Forward =
+            fn(&Model, &mut Data, &[f64], &[f64], &mut [f64]) -> Result<(), DynamicsError>;
+        let mut variants: Vec<(&str, Forward)> = vec![("forward_dynamics", dynamics::forward)];
         if name == "paper-planar" {
-            c.bench_function(&format!("{name}/forward_dynamics_spatial"), |b| {
+            variants.push(("forward_dynamics_spatial", dynamics::forward_spatial));
+        }
+        for (label, forward) in variants {
+            c.bench_function(&format!("{name}/{label}"), |b| {
                 b.iter(|| {
                     kinematics::update(&model, &mut data, &s0.position, &rot, s0.q.as_slice());
-                    dynamics::forward_spatial(
+                    forward(
                         &model,
                         &mut data,
                         black_box(s0.zeta.as_slice()),

@@ -313,7 +313,6 @@ struct RowOut<'a> {
     ended: &'a mut bool,
 }
 
-/// Caller-owned output buffers of a batched step (row-major, one row per environment).
 impl<'a> StepBuffers<'a> {
     /// The rows of the first `k` environments and the rest (`od` = obs_dim).
     fn split_at(self, k: usize, od: usize) -> (Self, Self) {
@@ -350,6 +349,7 @@ impl<'a> StepBuffers<'a> {
     }
 }
 
+/// Caller-owned output buffers of a batched step (row-major, one row per environment).
 pub struct StepBuffers<'a> {
     /// (N, obs_dim) observations.
     pub obs: &'a mut [f32],
