@@ -549,9 +549,8 @@ impl RedundancyResolver {
         // the eigen-decomposition that σ_min itself needs.
         let dls = &self.config.dls;
         let t2 = dls.threshold * dls.threshold;
-        let undamped = !self.sigma_min_always
-            && t2 < trace + 1.0
-            && (padded - Matrix6::identity() * t2).cholesky().is_some();
+        let undamped =
+            !self.sigma_min_always && (padded - Matrix6::identity() * t2).cholesky().is_some();
         let (sigma_min, damping) = if undamped {
             (f64::NAN, 0.0)
         } else {
