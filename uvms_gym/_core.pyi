@@ -358,6 +358,9 @@ class Batch:
     @property
     def action_mode(self) -> str: ...
     @property
+    def power_scale(self) -> float:
+        """P_s of the reward's energy term, W (``power_scale`` or the model's default)."""
+    @property
     def obs_layout(self) -> list[tuple[str, int, int]]:
         """(block name, start index, length) of the observation."""
     @property

@@ -22,7 +22,7 @@ from uvms_gym.render import EnvRendering
 #: Control steps per second of simulated time at the default 20 ms period.
 DEFAULT_FPS = 50
 #: Info fields that are flags (reported as bool arrays).
-FLAG_FIELDS = ("diverged", "speed_exceeded")
+FLAG_FIELDS = ("is_success", "diverged", "speed_exceeded")
 #: Largest seed: environment i of a batch is seeded with seed + i, a u64.
 MAX_SEED = 2**64 - 1
 

@@ -1,7 +1,8 @@
 //! Batch stepping from Rust alone, for profiling and thread-scaling checks:
 //! `cargo run --release --example profile_batch -- [substeps] [threads] [num_envs] [steps]
-//! [action_mode]` (`steps` batched steps, default about 400,000 env steps in all;
-//! `action_mode` torque, residual or nullspace, default torque).
+//! [action_mode] [model]` (`steps` batched steps, default about 400,000 env steps in all;
+//! `action_mode` torque, residual or nullspace, default torque; `model` a preset name or
+//! TOML path, default `paper-planar`).
 use uvms_core::batch::{Autoreset, Batch};
 use uvms_core::task::{ActionMode, TaskConfig};
 use uvms_core::Model;
@@ -23,7 +24,12 @@ fn main() {
         action_mode,
         ..TaskConfig::default()
     };
-    let model = Model::preset("paper-planar").unwrap();
+    let name = std::env::args()
+        .nth(6)
+        .unwrap_or_else(|| "paper-planar".into());
+    let model = Model::preset(&name)
+        .or_else(|_| Model::from_toml_file(std::path::Path::new(&name)))
+        .unwrap();
     let mut b = Batch::new(model, cfg, n, threads, Autoreset::NextStep).unwrap();
     let steps = arg(4, (400_000 / n).max(20));
     let secs = b.bench(steps);

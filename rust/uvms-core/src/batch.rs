@@ -17,7 +17,8 @@ use crate::energy::EnergyMeter;
 use crate::integrate::{Integrator, State, Stepper};
 use crate::kinematics;
 use crate::model::Model;
-use crate::paper::{Method, PaperSetup};
+use crate::paper::PaperSetup;
+use crate::redundancy::LimitBuffer;
 use crate::smc::{K2Rule, PayloadBound, SmcConfig, SmcTuning};
 use crate::task::{self, ActionMode, TaskConfig, INFO_FIELDS};
 use crate::trajectory::{rotation_vector, TimeScaling, TipTarget, TipTrajectory};
@@ -61,6 +62,8 @@ struct Shared<'a> {
     /// Observation bounds: every emitted observation is clipped into them.
     obs_low: &'a [f32],
     obs_high: &'a [f32],
+    /// P_s of the energy term, W ([`TaskConfig::power_scale`] or the model's default).
+    power_scale: f64,
 }
 
 /// A worker's scratch on its own cache lines (the threads write theirs constantly).
@@ -383,6 +386,7 @@ pub struct Batch {
     action_dim: usize,
     obs_low: Vec<f32>,
     obs_high: Vec<f32>,
+    power_scale: f64,
 }
 
 impl Batch {
@@ -427,6 +431,9 @@ impl Batch {
             .last()
             .map_or(0, |(_, at, len)| at + len);
         let (obs_low, obs_high) = task::obs_bounds(&model, &cfg, action_dim);
+        let power_scale = cfg
+            .power_scale
+            .unwrap_or_else(|| task::default_power_scale(&model));
         let meta = Meta {
             time: 0.0,
             steps: 0,
@@ -469,6 +476,7 @@ impl Batch {
             action_dim,
             obs_low,
             obs_high,
+            power_scale,
         })
     }
 
@@ -492,6 +500,10 @@ impl Batch {
     }
     pub fn autoreset(&self) -> Autoreset {
         self.autoreset
+    }
+    /// P_s of the reward's energy term, W.
+    pub fn power_scale(&self) -> f64 {
+        self.power_scale
     }
 
     /// The state of environment `i`: (η (6), q (n), ζ (ndof), time s, tip line).
@@ -549,6 +561,7 @@ impl Batch {
             autoreset: self.autoreset,
             obs_low: &self.obs_low,
             obs_high: &self.obs_high,
+            power_scale: self.power_scale,
         };
         let workers = &self.workers;
         let od = self.obs_dim;
@@ -571,7 +584,15 @@ impl Batch {
                     }
                     let mut w = lock(workers, pool.current_thread_index());
                     reset_env(sh.cfg, sh.base, &mut w, &mut env);
-                    observe(&sh, &mut w, &mut env, obs, info, 0.0, Flags::default());
+                    observe(
+                        &sh,
+                        &mut w,
+                        &mut env,
+                        obs,
+                        info,
+                        Energy::default(),
+                        Flags::default(),
+                    );
                 });
         });
         Ok(())
@@ -614,6 +635,7 @@ impl Batch {
             autoreset: self.autoreset,
             obs_low: &self.obs_low,
             obs_high: &self.obs_high,
+            power_scale: self.power_scale,
         };
         let workers = &self.workers;
         let (nj, nd, nt) = (
@@ -881,8 +903,9 @@ fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_
     }
 }
 
-/// The paper's controller for the batch: the proposed index (Eq. 23) with the paper
-/// reproduction's weights and gains (`PaperSetup`), K2 from Eq. 34 for the largest payload
+/// The paper's controller for the batch: the index `controller_index` (default the
+/// proposed one, Eq. 23) with the paper reproduction's weights and gains (`PaperSetup`)
+/// plus the joint-limit buffer of the task, K2 from Eq. 34 for the largest payload
 /// of the task, at `controller_dt` (the default tuning; scaled by
 /// `SmcTuning::for_control_period` when `controller_dt` > 2 ms) — or, in `torque` mode with
 /// `controller`, at the control period itself.
@@ -910,14 +933,15 @@ fn controller(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, String> {
         physics_substeps: cfg.controller_substeps,
         integrator: Integrator::Rk4,
     };
-    let mut cl = ClosedLoop::new(
-        model,
-        &nominal,
-        setup.resolver(&nominal, Method::Proposed),
-        smc,
-        loop_config,
-    )
-    .map_err(|e| e.to_string())?;
+    let mut resolver = setup.resolver(&nominal, cfg.controller_index);
+    if resolver.kappa > 0.0 {
+        resolver.weights.limit_buffer = LimitBuffer {
+            start: cfg.limit_buffer_start,
+            weight: cfg.limit_buffer_weight,
+        };
+    }
+    let mut cl =
+        ClosedLoop::new(model, &nominal, resolver, smc, loop_config).map_err(|e| e.to_string())?;
     // The batch reports no σ_min: skip its eigen-decomposition where the damping does not
     // need it (the same ζ_d; 1.7x the controller modes' steps/s).
     cl.reference.resolver.sigma_min_always = false;
@@ -955,7 +979,15 @@ fn step_env(
     *row.ended = false;
     if env.slots.meta.needs_reset {
         reset_env(cfg, sh.base, w, env);
-        observe(sh, w, env, row.obs, row.info, 0.0, Flags::default());
+        observe(
+            sh,
+            w,
+            env,
+            row.obs,
+            row.info,
+            Energy::default(),
+            Flags::default(),
+        );
         *row.reward = 0.0;
         *row.terminated = false;
         *row.truncated = false;
@@ -994,10 +1026,14 @@ fn step_env(
     store(w, &mut env.slots);
     env.slots.meta.time += cfg.control_dt;
     env.slots.meta.steps += 1;
-    let energy = if flags.diverged { 0.0 } else { energy };
+    let energy = if flags.diverged {
+        Energy::default()
+    } else {
+        energy
+    };
     let reward = observe(sh, w, env, row.obs, row.info, energy, flags);
     *row.reward = reward;
-    let tip_error = row.info[0];
+    let tip_error = row.info[INFO_TIP];
     let joints_out = env
         .slots
         .q
@@ -1007,6 +1043,13 @@ fn step_env(
     *row.terminated =
         flags.diverged || flags.speed_exceeded || tip_error > cfg.max_tip_error || joints_out;
     *row.truncated = !*row.terminated && env.slots.meta.steps >= cfg.max_steps();
+    // Success: the episode ran to its time limit and ends with the tip at the goal.
+    if *row.truncated
+        && tip_error <= cfg.success_position
+        && row.info[INFO_ORIENTATION] <= cfg.success_orientation
+    {
+        row.info[INFO_SUCCESS] = 1.0;
+    }
     if *row.terminated || *row.truncated {
         match sh.autoreset {
             Autoreset::NextStep => env.slots.meta.needs_reset = true,
@@ -1015,21 +1058,29 @@ fn step_env(
                 row.final_info.copy_from_slice(row.info);
                 *row.ended = true;
                 reset_env(cfg, sh.base, w, env);
-                observe(sh, w, env, row.obs, row.info, 0.0, Flags::default());
+                observe(
+                    sh,
+                    w,
+                    env,
+                    row.obs,
+                    row.info,
+                    Energy::default(),
+                    Flags::default(),
+                );
             }
         }
     }
 }
 
 /// `torque` mode: the action is the actuator command, held for the control step. Returns
-/// (integrated, actuator energy J).
+/// (integrated, actuator energy).
 fn torque_step(
     cfg: &TaskConfig,
     w: &mut Worker,
     model: &Model,
     act: &[f32],
     thrust_out: &mut [f64],
-) -> (bool, f64) {
+) -> (bool, Energy) {
     let nf = model.nfree_vehicle();
     let Worker {
         thrust,
@@ -1064,13 +1115,13 @@ fn torque_step(
         qdot1,
         cfg.control_dt,
     );
-    (ok, meter.total_energy())
+    (ok, Energy::of(&meter))
 }
 
 /// `residual` / `nullspace` modes: the paper's controller runs `inner_steps` periods of
 /// `controller_dt`; the residual action is added to its thrusts and torques (then each is
 /// clipped to its limit), the null-space action is its external γ. Returns (integrated,
-/// actuator energy J).
+/// actuator energy).
 fn controlled_step(
     sh: &Shared<'_>,
     w: &mut Worker,
@@ -1079,7 +1130,7 @@ fn controlled_step(
     line: &TipTrajectory,
     act: &[f32],
     thrust_out: &mut [f64],
-) -> (bool, f64) {
+) -> (bool, Energy) {
     let cfg = sh.cfg;
     let nf = model.nfree_vehicle();
     let k = model.thrusters.len();
@@ -1088,7 +1139,7 @@ fn controlled_step(
             *g = (*a as f64).clamp(-1.0, 1.0) * cfg.nullspace_scale;
         }
     }
-    let e0 = cl.energy.total_energy();
+    let e0 = cl.energy;
     let mut ok = true;
     for _ in 0..cfg.inner_steps() {
         if cl.control(sh.base, &w.state).is_err() {
@@ -1117,8 +1168,36 @@ fn controlled_step(
         }
     }
     thrust_out.copy_from_slice(&cl.out.thrust.as_slice()[..k]);
-    (ok, cl.energy.total_energy() - e0)
+    let energy = Energy {
+        thrusters: cl.energy.thruster_energy - e0.thruster_energy,
+        joints: cl.energy.joint_energy - e0.joint_energy,
+    };
+    (ok, energy)
 }
+
+/// Actuator energy of one control step, J.
+#[derive(Clone, Copy, Debug, Default)]
+struct Energy {
+    thrusters: f64,
+    joints: f64,
+}
+
+impl Energy {
+    fn of(meter: &EnergyMeter) -> Self {
+        Self {
+            thrusters: meter.thruster_energy,
+            joints: meter.joint_energy,
+        }
+    }
+
+    fn total(&self) -> f64 {
+        self.thrusters + self.joints
+    }
+}
+
+const INFO_TIP: usize = task::info_index("tip_error");
+const INFO_ORIENTATION: usize = task::info_index("orientation_error");
+const INFO_SUCCESS: usize = task::info_index("is_success");
 
 /// Why a step may end an episode besides the task's own conditions.
 #[derive(Clone, Copy, Debug, Default)]
@@ -1131,14 +1210,14 @@ struct Flags {
 
 /// Write the observation and info row of the environment's current state, which `w.state`
 /// holds (every caller has just loaded or stored it); return the reward (with this step's
-/// actuator `energy`, J).
+/// actuator `energy`).
 fn observe(
     sh: &Shared<'_>,
     w: &mut Worker,
     env: &mut EnvMut<'_>,
     obs: &mut [f32],
     info: &mut [f64],
-    energy: f64,
+    energy: Energy,
     flags: Flags,
 ) -> f64 {
     let (cfg, nominal) = (sh.cfg, sh.base);
@@ -1164,14 +1243,24 @@ fn observe(
     let d_obs = cg0 - cb0;
     let eta = s.eta_for(model);
     let (jp1, jp2, jp3) = task::index_terms(model, &d, s.q.as_slice(), eta[3], eta[4]);
-    let track = ep.norm_squared() + (cfg.orientation_scale * er.norm()).powi(2);
-    let terms = [
-        -cfg.w_track * track,
-        -cfg.w_rm * jp1,
-        -cfg.w_att * jp3,
-        -cfg.w_jl * jp2,
-        -cfg.w_energy * energy,
-    ];
+    let joint_activation = model
+        .joints
+        .iter()
+        .zip(s.q.iter())
+        .map(|(j, q)| {
+            let q_j = (2.0 * q - (j.upper + j.lower)) / (j.upper - j.lower);
+            task::joint_activation(q_j, cfg.jl_buffer)
+        })
+        .fold(0.0, f64::max);
+    let inputs = task::RewardInputs {
+        track2: ep.norm_squared() + (cfg.orientation_scale * er.norm()).powi(2),
+        energy: energy.total(),
+        roll: eta[3],
+        pitch: eta[4],
+        joint_activation,
+        jp1,
+    };
+    let terms = task::reward_terms(cfg, sh.power_scale, &inputs);
     let e6 = [ep.x, ep.y, ep.z, er.x, er.y, er.z];
     let nf = model.nfree_vehicle();
     let n = model.njoints();
@@ -1221,12 +1310,16 @@ fn observe(
         terms[2],
         terms[3],
         terms[4],
-        energy,
+        energy.total(),
+        energy.thrusters,
+        energy.joints,
         jp1,
         jp2,
         jp3,
+        eta[4],
         env.slots.meta.payload,
         env.slots.meta.time,
+        0.0,
         if flags.diverged { 1.0 } else { 0.0 },
         if flags.speed_exceeded { 1.0 } else { 0.0 },
     ];

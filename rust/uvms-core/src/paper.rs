@@ -176,6 +176,7 @@ impl PaperSetup {
                 w1: [1.0; 3],
                 w2: vec![0.005; n],
                 w3: [5.0, 5.0],
+                limit_buffer: crate::redundancy::LimitBuffer::OFF,
             },
             dls: DlsConfig::default(),
             smc: SmcTuning::default(),

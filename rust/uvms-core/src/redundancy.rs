@@ -49,6 +49,45 @@ pub struct IndexWeights {
     pub w2: Vec<f64>,
     /// diag(W3) on [roll, pitch], 1/rad².
     pub w3: [f64; 2],
+    /// A joint-limit activation buffer (not in the paper; off by default).
+    pub limit_buffer: LimitBuffer,
+}
+
+/// A joint-limit term that acts only near the limits (an activation buffer, as in the
+/// inequality tasks of task-priority UVMS control): J_pb = ½ w Σ_i a_i² with
+/// a_i = max(0, |q_J,i| − β) / (1 − β), zero while every normalised joint position |q_J,i|
+/// is at most β and w/2 per joint at a limit. Not part of the paper's index (Eq. 23), whose
+/// quadratic J_p2 alone lets the paper's controller reach the limits on some tasks (see
+/// `docs/env.md`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LimitBuffer {
+    /// β ∈ [0, 1): where the buffer starts, as a fraction of each joint's half range.
+    pub start: f64,
+    /// w ≥ 0 (0: off).
+    pub weight: f64,
+}
+
+impl LimitBuffer {
+    pub const OFF: Self = Self {
+        start: 0.0,
+        weight: 0.0,
+    };
+
+    /// (a, da/dq_J) of normalised joint position `q_j`.
+    fn activation(&self, q_j: f64) -> (f64, f64) {
+        let over = q_j.abs() - self.start;
+        if self.weight == 0.0 || over <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let width = 1.0 - self.start;
+        (over / width, q_j.signum() / width)
+    }
+}
+
+impl Default for LimitBuffer {
+    fn default() -> Self {
+        Self::OFF
+    }
 }
 
 impl IndexWeights {
@@ -58,6 +97,7 @@ impl IndexWeights {
             w1: [1.0; 3],
             w2: vec![0.0; njoints],
             w3: [0.0; 2],
+            limit_buffer: LimitBuffer::OFF,
         }
     }
 
@@ -67,6 +107,7 @@ impl IndexWeights {
             w1: [0.0; 3],
             w2: vec![0.0; njoints],
             w3: [0.0; 2],
+            limit_buffer: LimitBuffer::OFF,
         }
     }
 
@@ -93,7 +134,15 @@ impl IndexWeights {
             2,
             nonneg,
             "[roll, pitch] weights >= 0, 1/rad^2",
-        )
+        )?;
+        let b = &self.limit_buffer;
+        check_scalar(
+            "limit_buffer.start",
+            b.start,
+            |x| (0.0..1.0).contains(&x),
+            "a fraction in [0, 1)",
+        )?;
+        check_scalar("limit_buffer.weight", b.weight, nonneg, "a weight >= 0")
     }
 
     pub fn is_zero(&self) -> bool {
@@ -101,6 +150,7 @@ impl IndexWeights {
             .iter()
             .chain(self.w2.iter())
             .chain(self.w3.iter())
+            .chain(std::iter::once(&self.limit_buffer.weight))
             .all(|w| *w == 0.0)
     }
 }
@@ -230,9 +280,11 @@ impl PerformanceIndex {
         let wd = Vector3::new(w.w1[0] * d.x, w.w1[1] * d.y, w.w1[2] * d.z);
         let j1 = 0.5 * d.dot(&wd);
         let mut j2 = 0.0;
+        let buffer = &w.limit_buffer;
         for (k, jt) in model.joints.iter().enumerate() {
             let qj = (2.0 * q[k] - (jt.upper + jt.lower)) / (jt.upper - jt.lower);
-            j2 += 0.5 * w.w2[k] * qj * qj;
+            let (a, _) = buffer.activation(qj);
+            j2 += 0.5 * w.w2[k] * qj * qj + 0.5 * buffer.weight * a * a;
         }
         let (roll, pitch) = roll_pitch(&data.world[0].rot);
         let j3 = 0.5 * (w.w3[0] * roll * roll + w.w3[1] * pitch * pitch);
@@ -246,7 +298,8 @@ impl PerformanceIndex {
             for (k, jt) in model.joints.iter().enumerate() {
                 let span = jt.upper - jt.lower;
                 let qj = (2.0 * q[k] - (jt.upper + jt.lower)) / span;
-                g[nf + k] += w.w2[k] * qj * 2.0 / span;
+                let (a, da) = buffer.activation(qj);
+                g[nf + k] += (w.w2[k] * qj + buffer.weight * a * da) * 2.0 / span;
             }
             if w.w3[0] != 0.0 || w.w3[1] != 0.0 {
                 let t = euler_rate_matrix(roll, pitch);

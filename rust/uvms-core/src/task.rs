@@ -7,6 +7,7 @@
 //! environments in parallel.
 
 use crate::model::{Model, Variation};
+use crate::paper::Method;
 use nalgebra::Vector3;
 use rand::RngExt;
 use rand_pcg::Pcg64Mcg;
@@ -75,13 +76,30 @@ pub struct TaskConfig {
     pub residual_scale: f64,
     /// Null-space actions are scaled to this γ magnitude (per component, SI).
     pub nullspace_scale: f64,
-    /// Reward weights: tracking (tip error²), restoring moment (J_p1), attitude (J_p3),
-    /// joint limits (J_p2), energy (J per step).
+    /// Reward weights (relative: the reward is their weighted mean, see [`reward`]) of
+    /// tracking, actuator energy, attitude (J_p3), joint-limit proximity and restoring
+    /// moment (J_p1).
     pub w_track: f64,
-    pub w_rm: f64,
+    pub w_energy: f64,
     pub w_att: f64,
     pub w_jl: f64,
-    pub w_energy: f64,
+    pub w_rm: f64,
+    /// σ_t, m: the tracking term's scale (the paper's controller tracks to about 1 mm).
+    pub track_scale: f64,
+    /// P_ref, W: the energy term's scale, the actuator power typical of the paper's
+    /// controller on this task (`None`: [`default_power_scale`] of the model).
+    pub power_scale: Option<f64>,
+    /// σ_a, rad: the attitude term's scale (10°).
+    pub attitude_scale: f64,
+    /// β ∈ [0, 1): the joint-limit term is zero while every normalised joint position
+    /// |q_J| ≤ β and rises to 1 at a limit.
+    pub jl_buffer: f64,
+    /// s_rm, m²: the restoring-moment term's scale (½ (5 cm)²).
+    pub rm_scale: f64,
+    /// Success: the episode runs to its time limit and ends with the tip within this
+    /// distance (m) and rotation (rad) of the goal.
+    pub success_position: f64,
+    pub success_orientation: f64,
     /// Length that turns orientation error (rad) into tracking error (m).
     pub orientation_scale: f64,
     /// Termination: tip position error beyond this, m.
@@ -97,6 +115,15 @@ pub struct TaskConfig {
     /// Keep the controller's reference in `torque` mode too, so that the SMC policy can
     /// act (its action is then held for a whole control step).
     pub controller: bool,
+    /// The controller's trajectory generator: the paper's proposed index (default), its
+    /// horizontal-J_p1 variant, Han's index or inverse kinematics only.
+    pub controller_index: Method,
+    /// The controller's joint-limit buffer (β, w) added to its index
+    /// ([`crate::redundancy::LimitBuffer`]; w = 0 turns it off, leaving the paper's index):
+    /// the episode ends at a joint limit, and the paper's quadratic J_p2 alone lets about
+    /// 6 % of the default episodes reach one.
+    pub limit_buffer_start: f64,
+    pub limit_buffer_weight: f64,
 }
 
 impl Default for TaskConfig {
@@ -120,17 +147,27 @@ impl Default for TaskConfig {
             action_mode: ActionMode::Torque,
             residual_scale: 0.2,
             nullspace_scale: 0.5,
-            w_track: 10.0,
-            w_rm: 10.0,
-            w_att: 10.0,
-            w_jl: 0.1,
-            w_energy: 1e-3,
+            w_track: 1.0,
+            w_energy: 1.0,
+            w_att: 0.25,
+            w_jl: 0.25,
+            w_rm: 0.0,
+            track_scale: 1e-3,
+            power_scale: None,
+            attitude_scale: 10.0 * deg,
+            jl_buffer: 0.8,
+            rm_scale: 1.25e-3,
+            success_position: 0.01,
+            success_orientation: 2.0 * deg,
             orientation_scale: 0.3,
             max_tip_error: 2.0,
             max_speed: 20.0,
             controller_dt: 0.002,
             controller_substeps: 1,
             controller: false,
+            controller_index: Method::Proposed,
+            limit_buffer_start: 0.8,
+            limit_buffer_weight: 0.05,
         }
     }
 }
@@ -187,20 +224,46 @@ impl TaskConfig {
         nonneg("nullspace_scale", self.nullspace_scale)?;
         for (n, w) in [
             ("w_track", self.w_track),
-            ("w_rm", self.w_rm),
+            ("w_energy", self.w_energy),
             ("w_att", self.w_att),
             ("w_jl", self.w_jl),
-            ("w_energy", self.w_energy),
+            ("w_rm", self.w_rm),
             ("orientation_scale", self.orientation_scale),
         ] {
             nonneg(n, w)?;
         }
+        if self.weight_sum() <= 0.0 {
+            return Err(
+                "w_track, w_energy, w_att, w_jl, w_rm: expected at least one weight > 0".into(),
+            );
+        }
+        pos("track_scale", self.track_scale)?;
+        if let Some(p) = self.power_scale {
+            pos("power_scale", p)?;
+        }
+        pos("attitude_scale", self.attitude_scale)?;
+        if !(self.jl_buffer >= 0.0 && self.jl_buffer < 1.0) {
+            return Err(format!(
+                "jl_buffer: expected a number in [0, 1), got {}",
+                self.jl_buffer
+            ));
+        }
+        pos("rm_scale", self.rm_scale)?;
+        pos("success_position", self.success_position)?;
+        pos("success_orientation", self.success_orientation)?;
         pos("max_tip_error", self.max_tip_error)?;
         pos("max_speed", self.max_speed)?;
         pos("controller_dt", self.controller_dt)?;
         if self.controller_substeps == 0 {
             return Err("controller_substeps: expected an integer >= 1".into());
         }
+        if !(self.limit_buffer_start >= 0.0 && self.limit_buffer_start < 1.0) {
+            return Err(format!(
+                "limit_buffer_start: expected a number in [0, 1), got {}",
+                self.limit_buffer_start
+            ));
+        }
+        nonneg("limit_buffer_weight", self.limit_buffer_weight)?;
         let inner = self.control_dt / self.controller_dt;
         if (inner - inner.round()).abs() > 1e-9 * inner || inner.round() < 1.0 {
             return Err(format!(
@@ -226,6 +289,11 @@ impl TaskConfig {
             ActionMode::Nullspace => model.ndof(),
             _ => model.thrusters.len() + model.njoints(),
         }
+    }
+
+    /// Σ of the reward weights.
+    pub fn weight_sum(&self) -> f64 {
+        self.w_track + self.w_energy + self.w_att + self.w_jl + self.w_rm
     }
 
     /// Control steps per episode.
@@ -326,24 +394,114 @@ pub fn index_terms(
     (jp1, jp2, jp3)
 }
 
+/// The energy term's default power scale P_s (W) for `model`: twice the mean actuator
+/// power of the paper's controller (residual mode, zero action) on the default task for
+/// the presets, measured over 256 episodes (`python -m uvms_gym calibrate`); for other
+/// models a rough guess, the ideal power of every thruster at 10 % of its larger limit.
+pub fn default_power_scale(model: &Model) -> f64 {
+    match model.spec.name.as_str() {
+        "paper-planar" => 900.0,
+        "paper-6dof" => 900.0,
+        _ => {
+            let f: Vec<f64> = model
+                .thrusters
+                .list
+                .iter()
+                .map(|t| 0.1 * t.max_thrust.max(-t.min_thrust))
+                .collect();
+            model.thrusters.ideal_power(&f, model.env.rho).max(1e-6)
+        }
+    }
+}
+
+/// What the reward of one control step is computed from.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct RewardInputs {
+    /// ‖p_d − p‖² + (`orientation_scale` · ‖e_R‖)², m².
+    pub track2: f64,
+    /// Actuator energy of the step, J.
+    pub energy: f64,
+    /// Vehicle roll and pitch, rad.
+    pub roll: f64,
+    pub pitch: f64,
+    /// The largest joint-limit activation over the joints, in [0, 1] ([`joint_activation`]).
+    pub joint_activation: f64,
+    /// J_p1 = ½‖r_CG − r_CB‖², m².
+    pub jp1: f64,
+}
+
+/// The joint-limit activation of normalised joint position q_J (−1 and 1 at the limits):
+/// 0 while |q_J| ≤ β, ((|q_J| − β)/(1 − β))² up to 1 at a limit, 1 beyond.
+pub fn joint_activation(q_j: f64, beta: f64) -> f64 {
+    ((q_j.abs() - beta) / (1.0 - beta)).clamp(0.0, 1.0).powi(2)
+}
+
+/// The reward terms of one step (`docs/env.md`, "Reward"): each w_i (1 − φ_i) / Σ w, with
+/// costs φ_i ∈ [0, 1] normalised by their scales, in the order track, energy, attitude,
+/// joint limits, restoring moment. Their sum, the reward, is in [0, 1]: every step of an
+/// episode earns something, so ending one early never pays.
+///
+/// * φ_track = ln(1 + track2/σ_t²) / ln(1 + e_max²/σ_t²) (clipped at 1), e_max the
+///   termination distance `max_tip_error`: every halving of the error earns the same.
+/// * φ_energy = 1 − exp(−P / P_s), P = energy / control_dt the mean actuator power.
+/// * φ_att = 1 − exp(−(roll² + pitch²) / σ_a²).
+/// * φ_jl = the largest joint-limit activation.
+/// * φ_rm = 1 − exp(−J_p1 / s_rm).
+pub fn reward_terms(cfg: &TaskConfig, power_scale: f64, x: &RewardInputs) -> [f64; 5] {
+    let s2 = cfg.track_scale * cfg.track_scale;
+    let e2 = cfg.max_tip_error * cfg.max_tip_error;
+    let track = ((x.track2 / s2).ln_1p() / (e2 / s2).ln_1p()).min(1.0);
+    let energy = 1.0 - (-(x.energy / cfg.control_dt) / power_scale).exp();
+    let a2 = cfg.attitude_scale * cfg.attitude_scale;
+    let att = 1.0 - (-(x.roll * x.roll + x.pitch * x.pitch) / a2).exp();
+    let rm = 1.0 - (-x.jp1 / cfg.rm_scale).exp();
+    let costs = [track, energy, att, x.joint_activation, rm];
+    let weights = [cfg.w_track, cfg.w_energy, cfg.w_att, cfg.w_jl, cfg.w_rm];
+    let total = cfg.weight_sum();
+    std::array::from_fn(|k| weights[k] * (1.0 - costs[k].clamp(0.0, 1.0)) / total)
+}
+
 /// Named columns of the per-step info matrix (one row per environment).
-pub const INFO_FIELDS: [&str; 15] = [
+pub const INFO_FIELDS: [&str; 19] = [
     "tip_error",
     "orientation_error",
     "reward_track",
-    "reward_rm",
+    "reward_energy",
     "reward_att",
     "reward_jl",
-    "reward_energy",
+    "reward_rm",
     "energy",
+    "thruster_energy",
+    "joint_energy",
     "j_p1",
     "j_p2",
     "j_p3",
+    "pitch",
     "payload_mass",
     "time",
+    "is_success",
     "diverged",
     "speed_exceeded",
 ];
+
+/// Column of `name` in [`INFO_FIELDS`] (a compile-time lookup).
+pub const fn info_index(name: &str) -> usize {
+    let mut k = 0;
+    while k < INFO_FIELDS.len() {
+        let (a, b) = (INFO_FIELDS[k].as_bytes(), name.as_bytes());
+        if a.len() == b.len() {
+            let mut i = 0;
+            while i < a.len() && a[i] == b[i] {
+                i += 1;
+            }
+            if i == a.len() {
+                return k;
+            }
+        }
+        k += 1;
+    }
+    panic!("no such info field")
+}
 
 /// Observation layout for a model: (name, start, length) of each block, documented in
 /// `docs/env.md`.

@@ -7,8 +7,8 @@ use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
 use uvms_core::dynamics::{self, Terms};
 use uvms_core::hydro::cylinder_drag;
 use uvms_core::redundancy::{
-    center_jacobians, IndexWeights, PerformanceIndex, RedundancyResolver, ReferenceGenerator,
-    ResolverConfig,
+    center_jacobians, IndexWeights, LimitBuffer, PerformanceIndex, RedundancyResolver,
+    ReferenceGenerator, ResolverConfig,
 };
 use uvms_core::smc::{drag_two_velocity, rnea_two_velocity, RneaScratch, TwoVelocityTerms};
 use uvms_core::trajectory::{TimeScaling, TipTrajectory};
@@ -125,6 +125,17 @@ fn index_gradient_matches_finite_differences() {
                 w1: [1.0, 2.0, 0.5],
                 w2: vec![0.3, 0.2, 0.1],
                 w3: [3.0, 5.0],
+                limit_buffer: LimitBuffer::OFF,
+            },
+            // The joint-limit buffer: random joints fall inside and outside it.
+            IndexWeights {
+                w1: [1.0, 2.0, 0.5],
+                w2: vec![0.3, 0.2, 0.1],
+                w3: [3.0, 5.0],
+                limit_buffer: LimitBuffer {
+                    start: 0.3,
+                    weight: 2.0,
+                },
             },
         ];
         for w in weights {
@@ -168,6 +179,7 @@ fn pseudo_inverse_and_projector() {
                 w1: [1.0; 3],
                 w2: vec![0.01; model.njoints()],
                 w3: [5.0, 5.0],
+                limit_buffer: LimitBuffer::OFF,
             },
             dls: Default::default(),
             task_rows: Vec::new(),
@@ -423,6 +435,7 @@ fn reference_integrator_holds_the_tool_and_differentiates_zeta() {
                 w1: [1.0; 3],
                 w2: vec![0.005; 3],
                 w3: [5.0, 5.0],
+                limit_buffer: LimitBuffer::OFF,
             },
             dls: Default::default(),
             task_rows: Vec::new(),
@@ -474,6 +487,7 @@ fn reference_integrator_substeps_the_stiff_null_space_flow() {
             w1: [1.0; 3],
             w2: vec![0.005; 3],
             w3: [5.0, 5.0],
+            limit_buffer: LimitBuffer::OFF,
         },
         dls: Default::default(),
         task_rows: Vec::new(),

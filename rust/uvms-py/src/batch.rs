@@ -72,7 +72,7 @@ fn type_name(v: &Bound<'_, PyAny>) -> String {
 }
 
 /// Names of every task setting accepted as a keyword.
-pub const TASK_KEYS: [&str; 28] = [
+pub const TASK_KEYS: [&str; 38] = [
     "control_dt",
     "substeps",
     "episode_seconds",
@@ -91,16 +91,26 @@ pub const TASK_KEYS: [&str; 28] = [
     "residual_scale",
     "nullspace_scale",
     "w_track",
-    "w_rm",
+    "w_energy",
     "w_att",
     "w_jl",
-    "w_energy",
+    "w_rm",
+    "track_scale",
+    "power_scale",
+    "attitude_scale",
+    "jl_buffer",
+    "rm_scale",
+    "success_position",
+    "success_orientation",
     "orientation_scale",
     "max_tip_error",
     "max_speed",
     "controller_dt",
     "controller_substeps",
     "controller",
+    "controller_index",
+    "limit_buffer_start",
+    "limit_buffer_weight",
 ];
 
 /// TaskConfig from keyword settings; unknown keys and wrong types are errors that name
@@ -144,10 +154,23 @@ fn task_config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<TaskConfig> {
             "residual_scale" => c.residual_scale = float(&key, &v)?,
             "nullspace_scale" => c.nullspace_scale = float(&key, &v)?,
             "w_track" => c.w_track = float(&key, &v)?,
-            "w_rm" => c.w_rm = float(&key, &v)?,
+            "w_energy" => c.w_energy = float(&key, &v)?,
             "w_att" => c.w_att = float(&key, &v)?,
             "w_jl" => c.w_jl = float(&key, &v)?,
-            "w_energy" => c.w_energy = float(&key, &v)?,
+            "w_rm" => c.w_rm = float(&key, &v)?,
+            "track_scale" => c.track_scale = float(&key, &v)?,
+            "power_scale" => {
+                c.power_scale = if v.is_none() {
+                    None
+                } else {
+                    Some(float(&key, &v)?)
+                }
+            }
+            "attitude_scale" => c.attitude_scale = float(&key, &v)?,
+            "jl_buffer" => c.jl_buffer = float(&key, &v)?,
+            "rm_scale" => c.rm_scale = float(&key, &v)?,
+            "success_position" => c.success_position = float(&key, &v)?,
+            "success_orientation" => c.success_orientation = float(&key, &v)?,
             "orientation_scale" => c.orientation_scale = float(&key, &v)?,
             "max_tip_error" => c.max_tip_error = float(&key, &v)?,
             "max_speed" => c.max_speed = float(&key, &v)?,
@@ -161,6 +184,19 @@ fn task_config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<TaskConfig> {
                     ))
                 })?
             }
+            "controller_index" => {
+                let s: String = v.extract().map_err(|_| {
+                    PyTypeError::new_err(format!(
+                        "controller_index: expected a string, got {}",
+                        type_name(&v)
+                    ))
+                })?;
+                c.controller_index = s
+                    .parse()
+                    .map_err(|e: String| err(format!("controller_index: {e}")))?;
+            }
+            "limit_buffer_start" => c.limit_buffer_start = float(&key, &v)?,
+            "limit_buffer_weight" => c.limit_buffer_weight = float(&key, &v)?,
             _ => {
                 return Err(PyTypeError::new_err(format!(
                     "unknown keyword argument `{key}`; expected one of: {}",
@@ -273,6 +309,11 @@ impl PyBatch {
     #[getter]
     fn max_steps(&self) -> u64 {
         self.batch.config().max_steps()
+    }
+    /// P_s of the reward's energy term, W.
+    #[getter]
+    fn power_scale(&self) -> f64 {
+        self.batch.power_scale()
     }
     #[getter]
     fn action_mode(&self) -> String {

@@ -140,6 +140,7 @@ fn weights_from(
         w1: [w1[0], w1[1], w1[2]],
         w2,
         w3: [w3[0], w3[1]],
+        limit_buffer: Default::default(),
     };
     w.validate(model).map_err(ctl_err)?;
     Ok(w)
