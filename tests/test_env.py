@@ -142,8 +142,15 @@ def rodrigues(v: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("env_id", ["UVMS-v0", "UVMS6DOF-v0"])
 def test_reward_terms_recomputed_from_the_state(env_id):
-    weights = {"w_track": 3.0, "w_rm": 7.0, "w_att": 5.0, "w_jl": 0.2, "w_energy": 0.01}
-    env = gym.make(env_id, **weights).unwrapped
+    weights = {"w_track": 3.0, "w_energy": 2.0, "w_att": 5.0, "w_jl": 0.2, "w_rm": 7.0}
+    scales = {
+        "track_scale": 0.004,
+        "power_scale": 700.0,
+        "attitude_scale": 0.05,
+        "jl_buffer": 0.3,
+        "rm_scale": 0.002,
+    }
+    env = gym.make(env_id, **weights, **scales).unwrapped
     base = env.model
     spec = tomllib.loads(base.to_toml())
     areas = np.array([np.pi * t["propeller_diameter"] ** 2 / 4 for t in spec["thrusters"]])
@@ -166,7 +173,8 @@ def test_reward_terms_recomputed_from_the_state(env_id):
         cg, cb = model.centers(eta, q)
         jp1 = 0.5 * np.sum((cg - cb) ** 2)
         lo, hi = base.joint_limits.T
-        jp2 = 0.5 * np.sum(((2 * q - (hi + lo)) / (hi - lo)) ** 2)
+        q_j = (2 * q - (hi + lo)) / (hi - lo)
+        jp2 = 0.5 * np.sum(q_j**2)
         jp3 = 0.5 * (eta[3] ** 2 + eta[4] ** 2)
         thrust = env.batch.thrust(0)
         lim = base.thrust_limits
@@ -180,6 +188,16 @@ def test_reward_terms_recomputed_from_the_state(env_id):
         # Joint power by the trapezoid rule over the step (rates at both ends).
         joints = 0.5 * (np.sum(np.abs(torque * qdot_before)) + np.sum(np.abs(torque * qdot)))
         energy = 0.02 * (power + joints)
+        # The reward: the weighted mean of 1 - cost, each cost normalised into [0, 1].
+        track2 = e_p**2 + (0.3 * e_r) ** 2
+        costs = {
+            "reward_track": min(np.log1p(track2 / 0.004**2) / np.log1p(2.0**2 / 0.004**2), 1),
+            "reward_energy": 1 - np.exp(-energy / 0.02 / 700.0),
+            "reward_att": 1 - np.exp(-2 * jp3 / 0.05**2),
+            "reward_jl": np.max(np.clip((np.abs(q_j) - 0.3) / 0.7, 0, 1) ** 2),
+            "reward_rm": 1 - np.exp(-jp1 / 0.002),
+        }
+        w = dict(zip(costs, weights.values(), strict=True))
         expected = {
             "tip_error": e_p,
             "orientation_error": e_r,
@@ -187,13 +205,12 @@ def test_reward_terms_recomputed_from_the_state(env_id):
             "j_p2": jp2,
             "j_p3": jp3,
             "energy": energy,
-            "reward_track": -3.0 * (e_p**2 + (0.3 * e_r) ** 2),
-            "reward_rm": -7.0 * jp1,
-            "reward_att": -5.0 * jp3,
-            "reward_jl": -0.2 * jp2,
-            "reward_energy": -0.01 * energy,
+            "thruster_energy": 0.02 * power,
+            "joint_energy": 0.02 * joints,
+            "pitch": eta[4],
             "time": 0.02 * (k + 1),
         }
+        expected.update({key: w[key] * (1 - c) / sum(weights.values()) for key, c in costs.items()})
         for key, value in expected.items():
             assert info[key] == pytest.approx(value, rel=1e-7, abs=1e-9), key
         terms = [info[k] for k in expected if k.startswith("reward_")]

@@ -1,0 +1,60 @@
+"""The default reward cannot be gamed: with the same seeds, in every action mode, uniform
+random actions, saturated constant actions and (in torque mode) doing nothing all score
+below the paper's controller, and every step's reward lies in [0, 1], so that ending an
+episode early never pays."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import uvms_gym  # noqa: F401
+from uvms_gym.policies import SMCPolicy
+
+N = 16
+SEED = 4321
+
+
+def episode_returns(mode: str, policy: str) -> tuple[np.ndarray, np.ndarray]:
+    """Return and termination flag of N seeded episodes (one per env) under ``policy``."""
+    env = gym.make_vec(
+        "UVMS-v0",
+        num_envs=N,
+        action_mode=mode,
+        controller=mode == "torque",
+        autoreset_mode="SameStep",
+    )
+    obs, _ = env.reset(seed=SEED)
+    na = env.single_action_space.shape[0]
+    rng = np.random.default_rng(7)
+    smc = SMCPolicy(env)
+    done = np.zeros(N, bool)
+    ret = np.zeros(N)
+    terminated = np.zeros(N, bool)
+    while not done.all():
+        if policy == "controller":
+            action, _ = smc.predict(obs)
+        elif policy == "random":
+            action = rng.uniform(-1, 1, (N, na)).astype(np.float32)
+        elif policy == "zero":
+            action = np.zeros((N, na), np.float32)
+        else:
+            action = np.full((N, na), 1.0 if policy == "plus" else -1.0, np.float32)
+        obs, reward, te, tr, _ = env.step(action)
+        assert np.all((reward >= 0) & (reward <= 1)), "every step's reward is in [0, 1]"
+        live = ~done
+        ret[live] += reward[live]
+        terminated |= live & te
+        done |= te | tr
+    return ret, terminated
+
+
+@pytest.mark.parametrize("mode", ["torque", "residual", "nullspace"])
+def test_no_policy_that_games_the_reward_beats_the_controller(mode):
+    base, base_terminated = episode_returns(mode, "controller")
+    assert not base_terminated.any(), "the paper's controller completes every episode"
+    others = ["random", "plus", "minus"] + (["zero"] if mode == "torque" else [])
+    for policy in others:
+        ret, _ = episode_returns(mode, policy)
+        assert ret.mean() < base.mean(), f"{mode}/{policy}: {ret.mean():.1f} >= {base.mean():.1f}"
