@@ -12,7 +12,7 @@
 //! inner loop at `controller_dt` inside each control step; it plans and controls with the
 //! nominal model (it does not know the payload).
 
-use crate::control::{ClosedLoop, LoopConfig};
+use crate::control::{ClosedLoop, Controller, LoopConfig};
 use crate::energy::EnergyMeter;
 use crate::integrate::{Integrator, State, Stepper};
 use crate::kinematics;
@@ -108,7 +108,7 @@ struct Slots<'a> {
     zeta: &'a mut [f64],
     prev_action: &'a mut [f64],
     thrust: &'a mut [f64],
-    controller: &'a mut Option<Box<ClosedLoop>>,
+    controller: &'a mut Option<Box<dyn Controller>>,
     meta: &'a mut Meta,
 }
 
@@ -133,10 +133,10 @@ struct Arrays {
     prev_action: Vec<f64>,
     /// (N, k) thrusts applied in the last step, N.
     thrust: Vec<f64>,
-    /// The paper's controller per environment (controller modes only). Boxed: a `None`
-    /// slot is one word, so the torque-mode step does not stride over 5.6 kB per
-    /// environment to read it.
-    controllers: Vec<Option<Box<ClosedLoop>>>,
+    /// The paper's controller per environment (controller modes only): its fixed-size
+    /// form where the model's size is compiled ([`crate::fixed::compile`]). Boxed: a `None`
+    /// slot is one word, so the torque-mode step does not stride over it.
+    controllers: Vec<Option<Box<dyn Controller>>>,
     meta: Vec<Meta>,
 }
 
@@ -189,7 +189,7 @@ struct Chunk<'a> {
     zeta: &'a mut [f64],
     prev_action: &'a mut [f64],
     thrust: &'a mut [f64],
-    controllers: &'a mut [Option<Box<ClosedLoop>>],
+    controllers: &'a mut [Option<Box<dyn Controller>>],
     meta: &'a mut [Meta],
     actions: &'a [f32],
     out: StepBuffers<'a>,
@@ -423,7 +423,7 @@ impl Batch {
         let action_dim = cfg.action_dim(&model);
         let controllers = if cfg.uses_controller() {
             let c = controller(&model, &cfg).map_err(|e| format!("controller: {e}"))?;
-            vec![Some(Box::new(c)); num_envs]
+            vec![Some(c); num_envs]
         } else {
             vec![None; num_envs]
         };
@@ -784,8 +784,9 @@ impl Batch {
                 }
                 let model: &Model = &*env.model;
                 let nf = model.nfree_vehicle();
+                let (thrust, tau_applied) = cl.actuators();
                 for (j, t) in model.thrusters.list.iter().enumerate() {
-                    let f = cl.out.thrust[j];
+                    let f = thrust[j];
                     let a = if f >= 0.0 {
                         f / t.max_thrust
                     } else {
@@ -795,8 +796,7 @@ impl Batch {
                 }
                 let k = model.thrusters.len();
                 for (i, j) in model.joints.iter().enumerate() {
-                    row[k + i] =
-                        (cl.out.tau_applied[nf + i] / j.max_torque).clamp(-1.0, 1.0) as f32;
+                    row[k + i] = (tau_applied[nf + i] / j.max_torque).clamp(-1.0, 1.0) as f32;
                 }
             });
         });
@@ -894,11 +894,12 @@ fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_
     env.slots.meta.needs_reset = false;
     if let Some(cl) = env.slots.controller.as_mut() {
         // A new episode: no null-space action yet (γ of the last episode must not leak).
-        cl.reference.gamma.fill(0.0);
+        w.tau.fill(0.0);
+        cl.set_gamma(&w.tau);
         // The reference starts at the plant's start (at rest); a failure here can only come
         // from a degenerate model and leaves the controller idle (its output zero).
         if cl.reset(base, &w.state, &env.slots.meta.line, 0.0).is_err() {
-            cl.out.tau_applied.fill(0.0);
+            cl.actuators_mut().1.fill(0.0);
         }
     }
 }
@@ -909,7 +910,15 @@ fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_
 /// of the task, at `controller_dt` (the default tuning; scaled by
 /// `SmcTuning::for_control_period` when `controller_dt` > 2 ms) — or, in `torque` mode with
 /// `controller`, at the control period itself.
-fn controller(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, String> {
+fn controller(model: &Model, cfg: &TaskConfig) -> Result<Box<dyn Controller>, String> {
+    let cl = controller_loop(model, cfg)?;
+    let nominal = model.with_payload(0.0, 0.0).map_err(|e| e.to_string())?;
+    Ok(crate::fixed::compile(cl, &nominal))
+}
+
+/// The general (dynamic-size) form of the batch's controller for `model` and `cfg`, which
+/// the batch compiles to its fixed-size form where it can (the tests' reference).
+pub fn controller_loop(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, String> {
     let nominal = model.with_payload(0.0, 0.0).map_err(|e| e.to_string())?;
     let setup = PaperSetup::new(&nominal);
     let dt = if cfg.action_mode == ActionMode::Torque {
@@ -1002,13 +1011,13 @@ fn step_env(
     let line = env.slots.meta.line;
     let (integrated, energy) = match env.slots.controller.as_mut() {
         Some(cl) if cfg.action_mode != ActionMode::Torque => {
-            controlled_step(sh, w, model, cl, &line, act, env.slots.thrust)
+            controlled_step(sh, w, model, cl.as_mut(), &line, act, env.slots.thrust)
         }
         cl => {
             let r = torque_step(cfg, w, model, act, env.slots.thrust);
             if let (Some(cl), true) = (cl, r.0) {
                 // Keep the SMC policy's reference in step with the plant.
-                let _ = cl.reference.advance(sh.base, &line, cfg.control_dt);
+                let _ = cl.advance_reference(sh.base, &line, cfg.control_dt);
             }
             r
         }
@@ -1126,7 +1135,7 @@ fn controlled_step(
     sh: &Shared<'_>,
     w: &mut Worker,
     model: &Model,
-    cl: &mut ClosedLoop,
+    cl: &mut dyn Controller,
     line: &TipTrajectory,
     act: &[f32],
     thrust_out: &mut [f64],
@@ -1135,11 +1144,12 @@ fn controlled_step(
     let nf = model.nfree_vehicle();
     let k = model.thrusters.len();
     if cfg.action_mode == ActionMode::Nullspace {
-        for (g, a) in cl.reference.gamma.iter_mut().zip(act) {
+        for (g, a) in w.tau.iter_mut().zip(act) {
             *g = (*a as f64).clamp(-1.0, 1.0) * cfg.nullspace_scale;
         }
+        cl.set_gamma(&w.tau);
     }
-    let e0 = cl.energy;
+    let e0 = *cl.energy();
     let mut ok = true;
     for _ in 0..cfg.inner_steps() {
         if cl.control(sh.base, &w.state).is_err() {
@@ -1149,28 +1159,27 @@ fn controlled_step(
         if cfg.action_mode == ActionMode::Residual {
             let Worker { thrust, tau, .. } = w;
             scale_action(model, act, thrust, &mut tau[nf..]);
+            let (out_thrust, out_tau) = cl.actuators_mut();
             for (j, t) in model.thrusters.list.iter().enumerate() {
-                let f = cl.out.thrust[j] + cfg.residual_scale * thrust[j];
-                cl.out.thrust[j] = f.clamp(t.min_thrust, t.max_thrust);
+                let f = out_thrust[j] + cfg.residual_scale * thrust[j];
+                out_thrust[j] = f.clamp(t.min_thrust, t.max_thrust);
             }
             for (i, j) in model.joints.iter().enumerate() {
-                let m = cl.out.tau_applied[nf + i] + cfg.residual_scale * tau[nf + i];
-                cl.out.tau_applied[nf + i] = m.clamp(-j.max_torque, j.max_torque);
+                let m = out_tau[nf + i] + cfg.residual_scale * tau[nf + i];
+                out_tau[nf + i] = m.clamp(-j.max_torque, j.max_torque);
             }
-            model.thrusters.wrench(
-                cl.out.thrust.as_slice(),
-                &mut cl.out.tau_applied.as_mut_slice()[..nf],
-            );
+            model.thrusters.wrench(out_thrust, &mut out_tau[..nf]);
         }
         if cl.advance(model, sh.base, &mut w.state, line).is_err() {
             ok = false;
             break;
         }
     }
-    thrust_out.copy_from_slice(&cl.out.thrust.as_slice()[..k]);
+    thrust_out.copy_from_slice(&cl.actuators().0[..k]);
+    let e1 = cl.energy();
     let energy = Energy {
-        thrusters: cl.energy.thruster_energy - e0.thruster_energy,
-        joints: cl.energy.joint_energy - e0.joint_energy,
+        thrusters: e1.thruster_energy - e0.thruster_energy,
+        joints: e1.joint_energy - e0.joint_energy,
     };
     (ok, energy)
 }

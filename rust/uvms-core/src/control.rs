@@ -123,6 +123,108 @@ impl LoopConfig {
     }
 }
 
+/// What an environment needs of its controller: the closed loop's steps and its outputs.
+/// [`ClosedLoop`] is the general implementation; [`crate::fixed::FixedLoop`] the
+/// fixed-size one for the common model sizes ([`crate::fixed::compile`] picks).
+pub trait Controller: Send + Sync + std::fmt::Debug {
+    /// Start at plant state `state` (its configuration) and time `t0`.
+    fn reset(
+        &mut self,
+        nominal: &Model,
+        state: &State,
+        trajectory: &TipTrajectory,
+        t0: f64,
+    ) -> Result<(), ControlError>;
+    /// The controller output at plant state `state` for the current reference.
+    fn control(&mut self, nominal: &Model, state: &State) -> Result<(), ControlError>;
+    /// Integrate the plant over one control period with the output held, then advance
+    /// the reference.
+    fn advance(
+        &mut self,
+        plant: &Model,
+        nominal: &Model,
+        state: &mut State,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError>;
+    /// Advance the reference alone by `dt` s.
+    fn advance_reference(
+        &mut self,
+        nominal: &Model,
+        trajectory: &TipTrajectory,
+        dt: f64,
+    ) -> Result<(), ControlError>;
+    /// The external null-space velocity γ_ext (ndof).
+    fn set_gamma(&mut self, gamma: &[f64]);
+    /// (thrusts (k, N), applied τ (ndof)) of the last control step.
+    fn actuators(&self) -> (&[f64], &[f64]);
+    fn actuators_mut(&mut self) -> (&mut [f64], &mut [f64]);
+    /// Energy metered by [`Self::advance`] since the last reset.
+    fn energy(&self) -> &EnergyMeter;
+    /// (ζ_d, ζ̇_d) of the current reference (ndof each).
+    fn desired_zeta(&self) -> (&[f64], &[f64]);
+    fn boxed_clone(&self) -> Box<dyn Controller>;
+}
+
+impl Clone for Box<dyn Controller> {
+    fn clone(&self) -> Self {
+        self.boxed_clone()
+    }
+}
+
+impl Controller for ClosedLoop {
+    fn reset(
+        &mut self,
+        nominal: &Model,
+        state: &State,
+        trajectory: &TipTrajectory,
+        t0: f64,
+    ) -> Result<(), ControlError> {
+        ClosedLoop::reset(self, nominal, state, trajectory, t0)
+    }
+    fn control(&mut self, nominal: &Model, state: &State) -> Result<(), ControlError> {
+        ClosedLoop::control(self, nominal, state)
+    }
+    fn advance(
+        &mut self,
+        plant: &Model,
+        nominal: &Model,
+        state: &mut State,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError> {
+        ClosedLoop::advance(self, plant, nominal, state, trajectory)
+    }
+    fn advance_reference(
+        &mut self,
+        nominal: &Model,
+        trajectory: &TipTrajectory,
+        dt: f64,
+    ) -> Result<(), ControlError> {
+        self.reference.advance(nominal, trajectory, dt)
+    }
+    fn set_gamma(&mut self, gamma: &[f64]) {
+        self.reference.gamma.copy_from_slice(gamma);
+    }
+    fn actuators(&self) -> (&[f64], &[f64]) {
+        (self.out.thrust.as_slice(), self.out.tau_applied.as_slice())
+    }
+    fn actuators_mut(&mut self) -> (&mut [f64], &mut [f64]) {
+        (
+            self.out.thrust.as_mut_slice(),
+            self.out.tau_applied.as_mut_slice(),
+        )
+    }
+    fn energy(&self) -> &EnergyMeter {
+        &self.energy
+    }
+    fn desired_zeta(&self) -> (&[f64], &[f64]) {
+        let d = &self.reference.reference.desired;
+        (d.zeta.as_slice(), d.zeta_dot.as_slice())
+    }
+    fn boxed_clone(&self) -> Box<dyn Controller> {
+        Box::new(self.clone())
+    }
+}
+
 /// One environment's controller stack: reference generator, SMC, stepper and energy meter.
 #[derive(Clone, Debug)]
 pub struct ClosedLoop {

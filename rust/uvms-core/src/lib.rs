@@ -12,6 +12,7 @@ pub mod data;
 pub mod dynamics;
 pub mod energy;
 pub mod error;
+pub mod fixed;
 pub mod hydro;
 pub mod integrate;
 pub mod kinematics;

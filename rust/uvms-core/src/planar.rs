@@ -48,6 +48,9 @@ pub struct BodyScratch {
     pub force: Vector3<f64>,
     /// Composite (CRBA) or articulated (ABA) inertia.
     pub inertia: Matrix3<f64>,
+    /// Two-velocity RNEA: the reference twist and the J̇ζ_r part of the acceleration.
+    w: Vector3<f64>,
+    avel: Vector3<f64>,
     /// ABA: velocity-product acceleration c, U = I^A s, D = sᵀU, u = τ − sᵀp^A.
     c: Vector3<f64>,
     u_vec: Vector3<f64>,
@@ -100,7 +103,7 @@ pub fn applies(model: &Model, data: &Data) -> bool {
 
 /// The in-plane block (rows and columns [`PLANE`]) of a 6x6 linear-first spatial matrix.
 #[inline]
-fn block(m: &Matrix6<f64>) -> Matrix3<f64> {
+pub fn block(m: &Matrix6<f64>) -> Matrix3<f64> {
     // Column-major: entry (r, c) is s[6 c + r].
     let s = m.as_slice();
     Matrix3::new(
@@ -156,6 +159,15 @@ impl Default for Pose2 {
 }
 
 impl Pose2 {
+    /// A point of this frame (x, z, m) in the parent frame.
+    #[inline]
+    pub fn transform_point(&self, x: f64, z: f64) -> (f64, f64) {
+        (
+            self.r00 * x + self.r02 * z + self.px,
+            self.r20 * x + self.r22 * z + self.pz,
+        )
+    }
+
     pub fn identity() -> Self {
         Self {
             r00: 1.0,
@@ -182,7 +194,7 @@ impl Pose2 {
 
     /// Composition `self ∘ child` (the grandchild in this pose's parent).
     #[inline]
-    fn compose(&self, c: &Pose2) -> Pose2 {
+    pub fn compose(&self, c: &Pose2) -> Pose2 {
         Pose2 {
             r00: self.r00 * c.r00 + self.r02 * c.r20,
             r02: self.r00 * c.r02 + self.r02 * c.r22,
@@ -196,7 +208,7 @@ impl Pose2 {
     /// An earth-frame vector (x, z components; y is irrelevant for a rotation about y) in
     /// this frame's coordinates: Rᵀ e.
     #[inline]
-    fn earth_to_body(&self, ex: f64, ez: f64) -> (f64, f64) {
+    pub fn earth_to_body(&self, ex: f64, ez: f64) -> (f64, f64) {
         (self.r00 * ex + self.r20 * ez, self.r02 * ex + self.r22 * ez)
     }
 
@@ -466,6 +478,161 @@ fn rnea_impl(
     }
     out[..3].copy_from_slice(p[0].force.as_slice());
 }
+
+/// The in-plane two-velocity drag D(v) w of a link cylinder (the in-plane case of
+/// [`crate::hydro::cylinder_drag_two_velocity`]): per unit length −½ρC_dD |v_n| w_n and
+/// axial −½ρC_f πD |v_t| w_t L, quadrature split where v's normal speed changes sign.
+fn cylinder_drag_two_velocity(
+    cyl: &Cylinder,
+    v: &Vector3<f64>,
+    w: &Vector3<f64>,
+    rho: f64,
+) -> Vector3<f64> {
+    let (dx, dz) = (cyl.dir.x, cyl.dir.z);
+    let (nx, nz) = (dz, -dx);
+    let vt = v[0] * dx + v[1] * dz;
+    let wt = w[0] * dx + w[1] * dz;
+    let (a, b) = (v[0] * nx + v[1] * nz, v[2]);
+    let (c, e) = (w[0] * nx + w[1] * nz, w[2]);
+    let k_n = 0.5 * rho * cyl.drag_coefficient * cyl.diameter;
+    let big_l = cyl.length;
+    let (mut fn_, mut m) = (0.0, 0.0);
+    let mut segment = |s0: f64, s1: f64| {
+        let half = 0.5 * (s1 - s0);
+        let mid = 0.5 * (s1 + s0);
+        for (xi, wi) in GL_X.iter().zip(GL_W.iter()) {
+            let s = mid + half * xi;
+            let f = -k_n * (a + b * s).abs() * (c + e * s) * wi * half;
+            fn_ += f;
+            m += s * f;
+        }
+    };
+    let s_star = if b != 0.0 { -a / b } else { -1.0 };
+    if s_star > 0.0 && s_star < big_l {
+        segment(0.0, s_star);
+        segment(s_star, big_l);
+    } else {
+        segment(0.0, big_l);
+    }
+    let k_t = 0.5 * rho * cyl.skin_friction_coefficient * std::f64::consts::PI * cyl.diameter;
+    let ft = -k_t * vt.abs() * wt * big_l;
+    Vector3::new(fn_ * nx + ft * dx, fn_ * nz + ft * dz, m)
+}
+
+/// The skew body Coriolis term K(I, v) w = v ×* (I w) + I (v × w), in the plane.
+#[inline]
+fn body_coriolis(i: &Matrix3<f64>, v: &Vector3<f64>, w: &Vector3<f64>) -> Vector3<f64> {
+    cross_force(v, &(i * w)) + i * cross_motion(v, w)
+}
+
+/// Generalised forces (reduced, written to `out`) of body wrenches `f` by the backward
+/// pass of the RNEA (consumes `f`).
+fn project_planar(model: &Model, data: &Data, f: &mut [Vector3<f64>], out: &mut [f64]) {
+    let p = &data.planar.bodies;
+    for i in (1..f.len()).rev() {
+        out[2 + i] = model.joints[i - 1].axis.y * f[i][2];
+        let fp = p[i].local.force_to_parent(&f[i]);
+        f[i - 1] += fp;
+    }
+    out[..3].copy_from_slice(f[0].as_slice());
+}
+
+/// Outputs of [`rnea_two_velocity`] (ndof each).
+pub struct TwoVelocityOut<'a> {
+    /// M ζ̇_r + C(q, ζ) ζ_r + D(ζ) ζ_r + G (joint friction included).
+    pub tau: &'a mut [f64],
+    /// A unit point mass at the tool origin: M₁ ζ̇_r, C₁(ζ) ζ_r and G₁.
+    pub unit_mass: &'a mut [f64],
+    pub unit_coriolis: &'a mut [f64],
+    pub unit_gravity: &'a mut [f64],
+}
+
+/// The in-plane two-velocity inverse dynamics of the sliding-mode controller: the planar
+/// case of [`crate::smc::rnea_two_velocity`] with every term, for actual ζ, reference ζ_r
+/// and ζ̇_r (ndof each), on the in-plane poses in `data.planar` (after [`update`]).
+pub fn rnea_two_velocity(
+    model: &Model,
+    data: &mut Data,
+    zeta: &[f64],
+    zeta_r: &[f64],
+    zeta_r_dot: &[f64],
+    out: TwoVelocityOut<'_>,
+) {
+    let env = &model.env;
+    let nb = model.bodies.len();
+    let p = &mut data.planar.bodies[..nb];
+    p[0].vel = Vector3::new(zeta[0], zeta[1], zeta[2]);
+    p[0].w = Vector3::new(zeta_r[0], zeta_r[1], zeta_r[2]);
+    p[0].acc = Vector3::new(zeta_r_dot[0], zeta_r_dot[1], zeta_r_dot[2]);
+    p[0].avel = Vector3::zeros();
+    for i in 1..nb {
+        let (done, rest) = p.split_at_mut(i);
+        let (parent, b) = (&done[i - 1], &mut rest[0]);
+        let axis = model.joints[i - 1].axis.y;
+        let (qd, qrd, qrdd) = (zeta[2 + i], zeta_r[2 + i], zeta_r_dot[2 + i]);
+        let s = Vector3::new(0.0, 0.0, axis);
+        b.vel = b.local.motion_to_child(&parent.vel) + s * qd;
+        b.w = b.local.motion_to_child(&parent.w) + s * qrd;
+        b.acc = b.local.motion_to_child(&parent.acc) + s * qrdd;
+        b.avel = b.local.motion_to_child(&parent.avel) + cross_motion(&(b.w - s * qrd), &(s * qd));
+    }
+    for (i, (b, body)) in p.iter_mut().zip(model.bodies.iter()).enumerate() {
+        let (v, w) = (b.vel, b.w);
+        let (cx, cz) = b.world.earth_to_body(env.current.x, env.current.z);
+        let vc = Vector3::new(cx, cz, 0.0);
+        let (vr, wr) = (v - vc, w - vc);
+        let added = block(&body.added_mass);
+        let mut f = block(&body.inertia) * (b.acc + b.avel)
+            + body_coriolis(&block(&body.inertia_rb), &v, &w)
+            + body_coriolis(&added, &vr, &wr)
+            + added * Vector3::new(v[2] * cz, -v[2] * cx, 0.0);
+        if i == 0 {
+            for (k, &full) in PLANE.iter().enumerate() {
+                let d = model.linear_damping[full] + model.quadratic_damping[full] * vr[k].abs();
+                f[k] += d * wr[k];
+            }
+        } else {
+            f -= cylinder_drag_two_velocity(&model.cylinders[i - 1], &vr, &wr, env.rho);
+        }
+        let (gx, gz) = b.world.earth_to_body(0.0, env.g);
+        let (wg, wb) = (body.mass, -env.rho * body.volume);
+        let n = (body.com.z * gx - body.com.x * gz) * wg + (body.cob.z * gx - body.cob.x * gz) * wb;
+        f -= Vector3::new(gx * (wg + wb), gz * (wg + wb), n);
+        b.force = f;
+    }
+    let mut f: [Vector3<f64>; MAX_BODIES] = [Vector3::zeros(); MAX_BODIES];
+    let f = &mut f[..nb];
+    for (fi, b) in f.iter_mut().zip(p.iter()) {
+        *fi = b.force;
+    }
+    project_planar(model, data, f, out.tau);
+    let nf = 3;
+    for (k, j) in model.joints.iter().enumerate() {
+        out.tau[nf + k] += j.damping * zeta_r[nf + k];
+    }
+    // A unit point mass at the tool origin of the last body.
+    let last = nb - 1;
+    let b = &data.planar.bodies[last];
+    let c = model.tip.pos;
+    let ip = block(&crate::spatial::rigid_inertia(1.0, &c, &Matrix3::zeros()));
+    let (gx, gz) = b.world.earth_to_body(0.0, env.g);
+    let wrenches = [
+        ip * b.acc,
+        ip * b.avel + body_coriolis(&ip, &b.vel, &b.w),
+        -Vector3::new(gx, gz, c.z * gx - c.x * gz),
+    ];
+    for (wrench, dst) in wrenches
+        .iter()
+        .zip([out.unit_mass, out.unit_coriolis, out.unit_gravity])
+    {
+        f.iter_mut().for_each(|x| *x = Vector3::zeros());
+        f[last] = *wrench;
+        project_planar(model, data, f, dst);
+    }
+}
+
+/// The most bodies (vehicle and links) the in-plane two-velocity RNEA takes.
+pub const MAX_BODIES: usize = 16;
 
 /// In-plane forward dynamics by the articulated-body algorithm (Featherstone), floating
 /// base: ζ̇ (ndof, into `out`) for reduced `zeta` and `tau` (ndof), on the in-plane poses

@@ -1,0 +1,780 @@
+//! The paper's closed loop (redundancy resolution → reference → SMC → actuators → plant)
+//! on fixed-size matrices: the same algorithms as [`crate::control::ClosedLoop`],
+//! [`crate::redundancy`] and [`crate::smc`], compiled for one size of model (`N` DOFs, `M`
+//! task rows, `NF` free vehicle DOFs, `J` joints) so that every vector and matrix lives on
+//! the stack and every loop has a known length. The environments' controller modes run it
+//! ([`crate::batch`]); the general code stays the reference it is tested against (equal to
+//! rounding) and the fallback for sizes and settings not compiled here ([`compile`]).
+//!
+//! Kinematics and the nominal model's dynamics come from a [`Backend`]:
+//! [`planar::Planar`] (the in-plane algorithms, for planar models such as `paper-planar`)
+//! or [`spatial::Spatial`] (the general spatial algorithms of the crate).
+//!
+//! Besides the fixed sizes, the reference integrator does no evaluation twice: the
+//! resolution at the reference configuration that ends one period is the first RK4 stage
+//! of the next (while γ is unchanged), the tool target is sampled once per distinct time,
+//! and the final re-resolution of the general code (which only restores its scratch) is
+//! skipped. None of this changes a result: each is the same function of the same inputs.
+
+pub mod planar;
+pub mod spatial;
+
+use crate::control::{ClosedLoop, ControlError, Controller, LoopConfig};
+use crate::energy::EnergyMeter;
+use crate::integrate::{State, Stepper};
+use crate::model::Model;
+use crate::redundancy::{euler_rate_matrix, ramp, IndexValue, IndexWeights};
+use crate::smc::{apply_actuators, K2Rule};
+use crate::trajectory::{TipTarget, TipTrajectory};
+use nalgebra::{
+    Cholesky, Matrix6, Quaternion, SMatrix, SVector, SymmetricEigen, UnitQuaternion, Vector3,
+    Vector4,
+};
+
+/// What the resolver needs at one configuration, from the [`Backend`].
+#[derive(Clone, Debug)]
+pub struct TaskKinematics<const N: usize> {
+    /// Task error [p_d − p; log(R_d Rᵀ)] of the tool frame, earth frame (m, rad).
+    pub error: [f64; 6],
+    /// Tool Jacobian (earth frame, [ṗ; ω] = J ζ).
+    pub jac: SMatrix<f64, 6, N>,
+    /// d = r_CG − r_CB of the whole system (earth frame, m) and J_CG − J_CB (3 x N).
+    pub d: Vector3<f64>,
+    pub jd: SMatrix<f64, 3, N>,
+    /// Vehicle roll and pitch (ZYX Euler, rad).
+    pub roll: f64,
+    pub pitch: f64,
+}
+
+impl<const N: usize> Default for TaskKinematics<N> {
+    fn default() -> Self {
+        Self {
+            error: [0.0; 6],
+            jac: SMatrix::zeros(),
+            d: Vector3::zeros(),
+            jd: SMatrix::zeros(),
+            roll: 0.0,
+            pitch: 0.0,
+        }
+    }
+}
+
+/// The nominal model's terms of the SMC at one state, from the [`Backend`].
+#[derive(Clone, Debug)]
+pub struct ControlDynamics<const N: usize> {
+    /// M ζ̇_r + C(q, ζ) ζ_r + D(ζ) ζ_r + G (the two-velocity RNEA, joint friction included).
+    pub tau: SVector<f64, N>,
+    /// Unit point mass at the tool origin: M₁ ζ̇_r, C₁(ζ) ζ_r, G₁.
+    pub unit_mass: SVector<f64, N>,
+    pub unit_coriolis: SVector<f64, N>,
+    pub unit_gravity: SVector<f64, N>,
+    /// The mass matrix M̂(q).
+    pub mass: SMatrix<f64, N, N>,
+}
+
+impl<const N: usize> Default for ControlDynamics<N> {
+    fn default() -> Self {
+        Self {
+            tau: SVector::zeros(),
+            unit_mass: SVector::zeros(),
+            unit_coriolis: SVector::zeros(),
+            unit_gravity: SVector::zeros(),
+            mass: SMatrix::zeros(),
+        }
+    }
+}
+
+/// A vehicle pose error in the body frame and its exact time derivative (the SMC's e and ė
+/// for the vehicle, see [`crate::smc`]).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PoseError {
+    pub position: Vector3<f64>,
+    pub orientation: Vector3<f64>,
+    pub position_rate: Vector3<f64>,
+    pub orientation_rate: Vector3<f64>,
+}
+
+/// A vehicle pose: earth-frame origin (m) and body → earth attitude.
+#[derive(Clone, Copy, Debug)]
+pub struct VehiclePose<'a> {
+    pub position: &'a Vector3<f64>,
+    pub attitude: &'a UnitQuaternion<f64>,
+}
+
+/// Kinematics and nominal dynamics of one kind of model for the fixed-size loop.
+pub trait Backend<const N: usize>: Clone + Send + Sync + std::fmt::Debug + 'static {
+    /// Task error, tool and centre Jacobians and roll/pitch at configuration (`pose`,
+    /// joint angles `q`) for the tool target `target`.
+    fn task(
+        &mut self,
+        model: &Model,
+        pose: VehiclePose<'_>,
+        q: &[f64],
+        target: &TipTarget,
+    ) -> TaskKinematics<N>;
+
+    /// The SMC's body-frame pose error of `actual` against `desired`, with body twists
+    /// (v, ω) of the actual and (v_d, ω_d) of the desired motion (free DOFs, zeros else).
+    fn pose_error(
+        &self,
+        actual: VehiclePose<'_>,
+        desired: VehiclePose<'_>,
+        twist: (&Vector3<f64>, &Vector3<f64>),
+        twist_desired: (&Vector3<f64>, &Vector3<f64>),
+    ) -> PoseError;
+
+    /// The SMC's nominal-model terms at the plant state (`pose`, `q`, ζ) for ζ_r, ζ̇_r.
+    #[allow(clippy::too_many_arguments)]
+    fn dynamics(
+        &mut self,
+        model: &Model,
+        pose: VehiclePose<'_>,
+        q: &[f64],
+        zeta: &SVector<f64, N>,
+        zeta_r: &SVector<f64, N>,
+        zeta_r_dot: &SVector<f64, N>,
+        out: &mut ControlDynamics<N>,
+    );
+}
+
+/// A reference configuration: vehicle origin, attitude, joints.
+#[derive(Clone, Copy, Debug)]
+struct Cfg<const J: usize> {
+    pos: Vector3<f64>,
+    att: UnitQuaternion<f64>,
+    q: SVector<f64, J>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct CfgRate<const J: usize> {
+    pos: Vector3<f64>,
+    att: Vector4<f64>,
+    q: SVector<f64, J>,
+}
+
+impl<const J: usize> CfgRate<J> {
+    fn zeros() -> Self {
+        Self {
+            pos: Vector3::zeros(),
+            att: Vector4::zeros(),
+            q: SVector::zeros(),
+        }
+    }
+}
+
+/// The settings of [`crate::redundancy::ResolverConfig`] in fixed form.
+#[derive(Clone, Debug)]
+struct Resolver<const N: usize, const M: usize, const J: usize> {
+    kappa: f64,
+    task_gain: f64,
+    kappa_ramp: f64,
+    threshold: f64,
+    max_damping: f64,
+    rows: [usize; M],
+    w1: Vector3<f64>,
+    w2: SVector<f64, J>,
+    w3: [f64; 2],
+    buffer_start: f64,
+    buffer_weight: f64,
+    /// Joint limits (lower, upper), rad, and the DOF index of each free vehicle angle.
+    limits: [(f64, f64); J],
+    /// For each free DOF k < NF: its index in ν (0..6).
+    free: [usize; 6],
+    nfree: usize,
+    index_active: bool,
+}
+
+/// The whole loop for one environment: reference generator, SMC and plant stepper.
+#[derive(Clone, Debug)]
+pub struct FixedLoop<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: usize>
+{
+    backend: B,
+    resolver: Resolver<N, M, J>,
+    smc: Smc<N>,
+    config: LoopConfig,
+    max_step: f64,
+    fd_step: f64,
+    substeps: usize,
+    stepper: Stepper,
+    energy: EnergyMeter,
+    // Reference state.
+    t: f64,
+    t0: f64,
+    x: Cfg<J>,
+    gamma: SVector<f64, N>,
+    zeta_d: SVector<f64, N>,
+    zeta_d_dot: SVector<f64, N>,
+    /// ζ_d at (x, t) for the current γ is in `zeta_d` (the next RK4 step's first stage).
+    zeta_d_fresh: bool,
+    /// The tool target of the last sampled time.
+    target: TipTarget,
+    target_t: f64,
+    // Controller output.
+    tau_command: SVector<f64, N>,
+    thrust: Vec<f64>,
+    tau_applied: Vec<f64>,
+    qdot0: Vec<f64>,
+    index: IndexValue,
+}
+
+#[derive(Clone, Debug)]
+struct Smc<const N: usize> {
+    lambda: SVector<f64, N>,
+    /// √Γ_a Γ_b factors of K1.
+    sqrt_rate: SVector<f64, N>,
+    layer_rate: SVector<f64, N>,
+    k2: SVector<f64, N>,
+    phi_min: SVector<f64, N>,
+    componentwise: bool,
+    margin: f64,
+    mass_bound: f64,
+    weight_bound: f64,
+    dynamics: ControlDynamics<N>,
+}
+
+/// Why a closed loop cannot be compiled to the fixed-size form (the general one is used).
+fn unsupported(field: &str, why: &str) -> ControlError {
+    ControlError::config(
+        field,
+        format!("not supported by the fixed-size loop: {why}"),
+    )
+}
+
+impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: usize>
+    FixedLoop<B, N, M, NF, J>
+{
+    /// The fixed-size form of `general` (its configuration, not its state) for `nominal`
+    /// with backend `backend`; an error when the sizes or a setting do not fit.
+    pub fn new(general: &ClosedLoop, nominal: &Model, backend: B) -> Result<Self, ControlError> {
+        if nominal.ndof() != N || nominal.njoints() != J || nominal.nfree_vehicle() != NF {
+            return Err(unsupported("model", "sizes differ"));
+        }
+        let rg = &general.reference;
+        let rc = &rg.resolver.config;
+        let rows = rg.resolver.task_rows();
+        if rows.len() != M {
+            return Err(unsupported("task_rows", "row count differs"));
+        }
+        let sc = &general.smc.config;
+        if sc.k2_rule == K2Rule::Eq34 {
+            return Err(unsupported(
+                "k2_rule",
+                "eq34 (its bound needs the SVD of J_v)",
+            ));
+        }
+        let w: &IndexWeights = &rc.weights;
+        let mut free = [0; 6];
+        free[..NF].copy_from_slice(&nominal.free_vehicle);
+        let resolver = Resolver {
+            kappa: rc.kappa,
+            task_gain: rc.task_gain,
+            kappa_ramp: rc.kappa_ramp,
+            threshold: rc.dls.threshold,
+            max_damping: rc.dls.max_damping,
+            rows: std::array::from_fn(|r| rows[r]),
+            w1: Vector3::from(w.w1),
+            w2: SVector::from_column_slice(&w.w2),
+            w3: w.w3,
+            buffer_start: w.limit_buffer.start,
+            buffer_weight: w.limit_buffer.weight,
+            limits: std::array::from_fn(|k| (nominal.joints[k].lower, nominal.joints[k].upper)),
+            free,
+            nfree: NF,
+            index_active: rc.kappa > 0.0 || !w.is_zero(),
+        };
+        let pb = sc.payload_bound;
+        let smc = Smc {
+            lambda: SVector::from_column_slice(&sc.lambda),
+            sqrt_rate: SVector::from_iterator(sc.k1_rate.iter().map(|r| r.sqrt())),
+            layer_rate: SVector::from_column_slice(&sc.layer_rate),
+            k2: SVector::from_column_slice(&sc.k2),
+            phi_min: SVector::from_column_slice(&sc.phi_min),
+            componentwise: sc.k2_rule == K2Rule::Eq34Componentwise,
+            margin: 1.0 + sc.k2_margin,
+            mass_bound: pb.mass,
+            weight_bound: pb.mass.max(nominal.env.rho * pb.volume),
+            dynamics: ControlDynamics::default(),
+        };
+        Ok(Self {
+            backend,
+            resolver,
+            smc,
+            config: general.config,
+            max_step: rg.max_step,
+            fd_step: rg.fd_step,
+            substeps: rg.substeps,
+            stepper: general.stepper.clone(),
+            energy: EnergyMeter::default(),
+            t: 0.0,
+            t0: 0.0,
+            x: Cfg {
+                pos: Vector3::zeros(),
+                att: UnitQuaternion::identity(),
+                q: SVector::zeros(),
+            },
+            gamma: SVector::from_column_slice(rg.gamma.as_slice()),
+            zeta_d: SVector::zeros(),
+            zeta_d_dot: SVector::zeros(),
+            zeta_d_fresh: false,
+            target: TipTarget::at_rest(&crate::spatial::Pose::identity()),
+            target_t: f64::NAN,
+            tau_command: SVector::zeros(),
+            thrust: vec![0.0; nominal.thrusters.len()],
+            tau_applied: vec![0.0; N],
+            qdot0: vec![0.0; J],
+            index: IndexValue::default(),
+        })
+    }
+
+    /// ζ_d, ζ̇_d of the current reference.
+    pub fn desired_rates(&self) -> (&SVector<f64, N>, &SVector<f64, N>) {
+        (&self.zeta_d, &self.zeta_d_dot)
+    }
+
+    /// The reference configuration (η_d position, attitude, q_d).
+    pub fn desired_configuration(&self) -> (Vector3<f64>, UnitQuaternion<f64>, &[f64]) {
+        (self.x.pos, self.x.att, self.x.q.as_slice())
+    }
+
+    /// τ of Eq. 25 at the last [`Controller::control`].
+    pub fn tau_command(&self) -> &[f64] {
+        self.tau_command.as_slice()
+    }
+
+    /// J_p of the reference configuration (the resolver's weights).
+    pub fn index(&self) -> IndexValue {
+        self.index
+    }
+
+    fn sample(&mut self, trajectory: &TipTrajectory, t: f64) {
+        if t != self.target_t {
+            trajectory.sample(t, &mut self.target);
+            self.target_t = t;
+        }
+    }
+
+    /// ζ_d at configuration `x` and time `t` (Eq. 18 with γ = γ_ext − s κ ∇J_p, DLS as in
+    /// [`crate::redundancy::RedundancyResolver::resolve_with`]).
+    fn resolve(
+        &mut self,
+        model: &Model,
+        trajectory: &TipTrajectory,
+        x: &Cfg<J>,
+        t: f64,
+    ) -> Result<(SVector<f64, N>, IndexValue), ControlError> {
+        self.sample(trajectory, t);
+        let pose = VehiclePose {
+            position: &x.pos,
+            attitude: &x.att,
+        };
+        let k = self.backend.task(model, pose, x.q.as_slice(), &self.target);
+        let r = &self.resolver;
+        let twist = self.target.twist();
+        let jt = SMatrix::<f64, M, N>::from_fn(|a, c| k.jac[(r.rows[a], c)]);
+        let vt = SVector::<f64, M>::from_fn(|a, _| {
+            let row = r.rows[a];
+            twist[row] + r.task_gain * k.error[row]
+        });
+        let mut jjt = jt * jt.transpose();
+        // Damping only below σ₀ (σ_min² < σ₀²): the general code's Cholesky test.
+        let t2 = r.threshold * r.threshold;
+        let shifted = jjt - SMatrix::<f64, M, M>::identity() * t2;
+        if Cholesky::new(shifted).is_none() {
+            // σ_min² is the least eigenvalue of J Jᵀ (M ≤ 6 rows; padded as the general
+            // code does).
+            let mut padded = Matrix6::identity() * (jjt.trace() + 1.0);
+            padded.view_mut((0, 0), (M, M)).copy_from(&jjt);
+            let sigma_min = SymmetricEigen::new(padded)
+                .eigenvalues
+                .min()
+                .max(0.0)
+                .sqrt();
+            if sigma_min < r.threshold {
+                let damping = (1.0 - (sigma_min / r.threshold).powi(2)) * r.max_damping.powi(2);
+                for a in 0..M {
+                    jjt[(a, a)] += damping;
+                }
+            }
+        }
+        let ch = Cholesky::new(jjt).ok_or(ControlError::Singular)?;
+        // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹.
+        let x_mat = ch.solve(&jt);
+        let (index, grad) = if r.index_active {
+            r.index_gradient(&k, &x.q)
+        } else {
+            (IndexValue::default(), SVector::zeros())
+        };
+        let kappa = r.kappa * ramp(r.kappa_ramp, t - self.t0);
+        let h = grad * kappa - self.gamma;
+        let y = jt * h;
+        let zeta = x_mat.transpose() * (vt + y) - h;
+        if zeta.iter().any(|z| !z.is_finite()) {
+            return Err(ControlError::Dynamics(crate::DynamicsError::NonFinite));
+        }
+        Ok((zeta, index))
+    }
+
+    /// ẋ of the reference configuration for ζ_d (as `ReferenceGenerator::rate`).
+    fn rate(&self, x: &Cfg<J>, zeta: &SVector<f64, N>) -> CfgRate<J> {
+        let (v, w) = self.resolver.split(zeta);
+        CfgRate {
+            pos: x.att * v,
+            att: (x.att.quaternion() * Quaternion::from_parts(0.0, w)).coords * 0.5,
+            q: zeta.fixed_rows::<J>(NF).into_owned(),
+        }
+    }
+
+    fn add(x: &Cfg<J>, d: &CfgRate<J>, h: f64) -> Cfg<J> {
+        Cfg {
+            pos: x.pos + d.pos * h,
+            att: UnitQuaternion::new_normalize(Quaternion::from(x.att.coords + d.att * h)),
+            q: x.q + d.q * h,
+        }
+    }
+
+    /// x ⊕ h ζ along the exact flow of constant ζ for the attitude (as
+    /// `ReferenceGenerator::flow`).
+    fn flow(&self, x: &Cfg<J>, zeta: &SVector<f64, N>, h: f64) -> Cfg<J> {
+        let (v, w) = self.resolver.split(zeta);
+        let mut q = x.q;
+        q.axpy(h, &zeta.fixed_rows::<J>(NF), 1.0);
+        Cfg {
+            pos: x.pos + x.att * v * h,
+            att: x.att * UnitQuaternion::from_scaled_axis(w * h),
+            q,
+        }
+    }
+
+    /// Advance the reference by `dt` along ζ_d (RK4), then ζ_d and ζ̇_d at the new time.
+    fn advance_reference(
+        &mut self,
+        model: &Model,
+        trajectory: &TipTrajectory,
+        dt: f64,
+    ) -> Result<(), ControlError> {
+        let by_step = if self.max_step > 0.0 {
+            (dt / self.max_step).ceil() as usize
+        } else {
+            1
+        };
+        let n = self.substeps.max(by_step).max(1);
+        let h = dt / n as f64;
+        const C: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
+        for _ in 0..n {
+            let t = self.t;
+            let x = self.x;
+            let mut k = [CfgRate::<J>::zeros(); 4];
+            for stage in 0..4 {
+                let at = if stage == 0 {
+                    x
+                } else {
+                    Self::add(&x, &k[stage - 1], C[stage] * h)
+                };
+                let z = if stage == 0 && self.zeta_d_fresh {
+                    self.zeta_d
+                } else {
+                    self.resolve(model, trajectory, &at, t + C[stage] * h)?.0
+                };
+                k[stage] = self.rate(&at, &z);
+            }
+            self.zeta_d_fresh = false;
+            let [k1, k2, k3, k4] = k;
+            let c = h / 6.0;
+            self.x.pos += (k1.pos + k2.pos * 2.0 + k3.pos * 2.0 + k4.pos) * c;
+            let att = self.x.att.coords + (k1.att + k2.att * 2.0 + k3.att * 2.0 + k4.att) * c;
+            self.x.att = UnitQuaternion::new_normalize(Quaternion::from(att));
+            for i in 0..J {
+                self.x.q[i] += c * (k1.q[i] + 2.0 * k2.q[i] + 2.0 * k3.q[i] + k4.q[i]);
+            }
+            self.t = t + h;
+        }
+        self.finish(model, trajectory)
+    }
+
+    /// ζ_d and ζ̇_d (central difference along the flow) at the reference (x, t).
+    fn finish(&mut self, model: &Model, trajectory: &TipTrajectory) -> Result<(), ControlError> {
+        let (t, h, x) = (self.t, self.fd_step, self.x);
+        let (z, index) = self.resolve(model, trajectory, &x, t)?;
+        let xp = self.flow(&x, &z, h);
+        let (zp, _) = self.resolve(model, trajectory, &xp, t + h)?;
+        let xm = self.flow(&x, &z, -h);
+        let (zm, _) = self.resolve(model, trajectory, &xm, t - h)?;
+        self.zeta_d = z;
+        self.zeta_d_dot = (zp - zm) / (2.0 * h);
+        self.zeta_d_fresh = true;
+        self.index = index;
+        Ok(())
+    }
+
+    /// Eq. 25 at plant state `state` for the current reference, on the nominal model; then
+    /// thruster allocation and torque limits (as `SlidingModeController::compute`).
+    fn compute(&mut self, nominal: &Model, state: &State) -> Result<(), ControlError> {
+        let r = &self.resolver;
+        let smc = &mut self.smc;
+        let zeta = SVector::<f64, N>::from_column_slice(state.zeta.as_slice());
+        let (v, w) = r.split(&zeta);
+        let (vd, wd) = r.split(&self.zeta_d);
+        let pe = self.backend.pose_error(
+            VehiclePose {
+                position: &state.position,
+                attitude: &state.attitude,
+            },
+            VehiclePose {
+                position: &self.x.pos,
+                attitude: &self.x.att,
+            },
+            (&v, &w),
+            (&vd, &wd),
+        );
+        let mut e = SVector::<f64, N>::zeros();
+        let mut e_dot = SVector::<f64, N>::zeros();
+        for k in 0..NF {
+            let i = r.free[k];
+            (e[k], e_dot[k]) = if i < 3 {
+                (pe.position[i], pe.position_rate[i])
+            } else {
+                (pe.orientation[i - 3], pe.orientation_rate[i - 3])
+            };
+        }
+        for j in 0..J {
+            e[NF + j] = self.x.q[j] - state.q[j];
+            e_dot[NF + j] = self.zeta_d[NF + j] - zeta[NF + j];
+        }
+        let zeta_r = self.zeta_d + smc.lambda.component_mul(&e);
+        let zeta_r_dot = self.zeta_d_dot + smc.lambda.component_mul(&e_dot);
+        let s = zeta_r - zeta;
+        let dy = &mut smc.dynamics;
+        self.backend.dynamics(
+            nominal,
+            VehiclePose {
+                position: &state.position,
+                attitude: &state.attitude,
+            },
+            state.q.as_slice(),
+            &zeta,
+            &zeta_r,
+            &zeta_r_dot,
+            dy,
+        );
+        let not_pd = || ControlError::Dynamics(crate::DynamicsError::NotPositiveDefinite);
+        let minv = Cholesky::new(dy.mass).ok_or_else(not_pd)?.inverse();
+        // K1 = Γ^½ blockdiag(A_v, A_q) Γ^½, A_b = ((M̂⁻¹)_bb)⁻¹.
+        let mut k1 = SMatrix::<f64, N, N>::zeros();
+        if NF > 0 {
+            let sub: SMatrix<f64, NF, NF> = minv.fixed_view::<NF, NF>(0, 0).into_owned();
+            let inv = Cholesky::new(sub).ok_or_else(not_pd)?.inverse();
+            k1.fixed_view_mut::<NF, NF>(0, 0).copy_from(&inv);
+        }
+        if J > 0 {
+            let sub: SMatrix<f64, J, J> = minv.fixed_view::<J, J>(NF, NF).into_owned();
+            let inv = Cholesky::new(sub).ok_or_else(not_pd)?.inverse();
+            k1.fixed_view_mut::<J, J>(NF, NF).copy_from(&inv);
+        }
+        for a in 0..N {
+            for c in 0..N {
+                k1[(a, c)] *= smc.sqrt_rate[a] * smc.sqrt_rate[c];
+            }
+        }
+        let k1s = k1 * s;
+        for k in 0..N {
+            let bound = if smc.componentwise {
+                smc.mass_bound * (dy.unit_mass[k] + dy.unit_coriolis[k]).abs()
+                    + smc.weight_bound * dy.unit_gravity[k].abs()
+            } else {
+                0.0
+            };
+            let k2 = smc.k2[k] + smc.margin * bound;
+            let layer_gain = smc.layer_rate[k] / minv[(k, k)];
+            let phi = (k2 / layer_gain).max(smc.phi_min[k]);
+            self.tau_command[k] = dy.tau[k] + k1s[k] + k2 * (s[k] / phi).clamp(-1.0, 1.0);
+        }
+        if self.tau_command.iter().any(|x| !x.is_finite()) {
+            return Err(ControlError::Dynamics(crate::DynamicsError::NonFinite));
+        }
+        apply_actuators(
+            nominal,
+            self.tau_command.as_slice(),
+            &mut self.thrust,
+            &mut self.tau_applied,
+        );
+        Ok(())
+    }
+}
+
+impl<const N: usize, const M: usize, const J: usize> Resolver<N, M, J> {
+    /// (v, ω) of the vehicle from a reduced ζ (zeros on the DOFs that are not free).
+    fn split(&self, zeta: &SVector<f64, N>) -> (Vector3<f64>, Vector3<f64>) {
+        let mut full = [0.0; 6];
+        for k in 0..self.nfree {
+            full[self.free[k]] = zeta[k];
+        }
+        (
+            Vector3::new(full[0], full[1], full[2]),
+            Vector3::new(full[3], full[4], full[5]),
+        )
+    }
+
+    /// J_p and g = ∇_ζ J_p (as `PerformanceIndex::evaluate`).
+    fn index_gradient(
+        &self,
+        k: &TaskKinematics<N>,
+        q: &SVector<f64, J>,
+    ) -> (IndexValue, SVector<f64, N>) {
+        let wd = self.w1.component_mul(&k.d);
+        let j1 = 0.5 * k.d.dot(&wd);
+        let mut g = k.jd.transpose() * wd;
+        let nf = self.nfree;
+        let mut j2 = 0.0;
+        for j in 0..J {
+            let (lower, upper) = self.limits[j];
+            let span = upper - lower;
+            let qj = (2.0 * q[j] - (upper + lower)) / span;
+            let over = qj.abs() - self.buffer_start;
+            let (a, da) = if self.buffer_weight == 0.0 || over <= 0.0 {
+                (0.0, 0.0)
+            } else {
+                let width = 1.0 - self.buffer_start;
+                (over / width, qj.signum() / width)
+            };
+            j2 += 0.5 * self.w2[j] * qj * qj + 0.5 * self.buffer_weight * a * a;
+            g[nf + j] += (self.w2[j] * qj + self.buffer_weight * a * da) * 2.0 / span;
+        }
+        let (roll, pitch) = (k.roll, k.pitch);
+        let j3 = 0.5 * (self.w3[0] * roll * roll + self.w3[1] * pitch * pitch);
+        if self.w3[0] != 0.0 || self.w3[1] != 0.0 {
+            let t = euler_rate_matrix(roll, pitch);
+            let gw = t.transpose() * Vector3::new(self.w3[0] * roll, self.w3[1] * pitch, 0.0);
+            for kk in 0..nf {
+                let i = self.free[kk];
+                if i >= 3 {
+                    g[kk] += gw[i - 3];
+                }
+            }
+        }
+        (IndexValue { j1, j2, j3 }, g)
+    }
+}
+
+impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: usize> Controller
+    for FixedLoop<B, N, M, NF, J>
+{
+    fn reset(
+        &mut self,
+        nominal: &Model,
+        state: &State,
+        trajectory: &TipTrajectory,
+        t0: f64,
+    ) -> Result<(), ControlError> {
+        self.energy = EnergyMeter::default();
+        self.x = Cfg {
+            pos: state.position,
+            att: state.attitude,
+            q: SVector::from_column_slice(state.q.as_slice()),
+        };
+        self.t = t0;
+        self.t0 = t0;
+        self.target_t = f64::NAN;
+        self.finish(nominal, trajectory)
+    }
+
+    fn control(&mut self, nominal: &Model, state: &State) -> Result<(), ControlError> {
+        self.compute(nominal, state)
+    }
+
+    fn advance(
+        &mut self,
+        plant: &Model,
+        nominal: &Model,
+        state: &mut State,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError> {
+        let dt = self.config.control_dt;
+        let n = self.config.physics_substeps;
+        let h = dt / n as f64;
+        for _ in 0..n {
+            self.qdot0.copy_from_slice(&state.zeta.as_slice()[NF..]);
+            self.stepper
+                .step(plant, state, &self.tau_applied, h, self.config.integrator)?;
+            self.energy.accumulate(
+                plant,
+                &self.thrust,
+                &self.tau_applied[NF..],
+                &self.qdot0,
+                &state.zeta.as_slice()[NF..],
+                h,
+            );
+        }
+        self.advance_reference(nominal, trajectory, dt)
+    }
+
+    fn advance_reference(
+        &mut self,
+        nominal: &Model,
+        trajectory: &TipTrajectory,
+        dt: f64,
+    ) -> Result<(), ControlError> {
+        FixedLoop::advance_reference(self, nominal, trajectory, dt)
+    }
+
+    fn set_gamma(&mut self, gamma: &[f64]) {
+        if gamma != self.gamma.as_slice() {
+            self.gamma.copy_from_slice(gamma);
+            self.zeta_d_fresh = false;
+        }
+    }
+
+    fn actuators(&self) -> (&[f64], &[f64]) {
+        (&self.thrust, &self.tau_applied)
+    }
+
+    fn actuators_mut(&mut self) -> (&mut [f64], &mut [f64]) {
+        (&mut self.thrust, &mut self.tau_applied)
+    }
+
+    fn energy(&self) -> &EnergyMeter {
+        &self.energy
+    }
+
+    fn desired_zeta(&self) -> (&[f64], &[f64]) {
+        (self.zeta_d.as_slice(), self.zeta_d_dot.as_slice())
+    }
+
+    fn boxed_clone(&self) -> Box<dyn Controller> {
+        Box::new(self.clone())
+    }
+}
+
+/// The fastest form of `general` for `nominal`: a [`FixedLoop`] when its sizes and
+/// settings are among the compiled ones (planar models with 1–6 joints and three task rows
+/// on the in-plane backend; six free DOFs with 1–6 joints and six task rows on the
+/// spatial one), else `general` itself.
+pub fn compile(general: ClosedLoop, nominal: &Model) -> Box<dyn Controller> {
+    match compiled(&general, nominal) {
+        Some(fixed) => fixed,
+        None => Box::new(general),
+    }
+}
+
+fn compiled(general: &ClosedLoop, nominal: &Model) -> Option<Box<dyn Controller>> {
+    let nj = nominal.njoints();
+    let m = general.reference.resolver.task_rows().len();
+    macro_rules! try_sizes {
+        ($backend:expr, $nf:literal, $m:literal, [$(($j:literal, $n:literal)),*]) => {
+            match nj {
+                $($j => FixedLoop::<_, $n, $m, $nf, $j>::new(general, nominal, $backend)
+                    .ok()
+                    .map(|l| Box::new(l) as Box<dyn Controller>),)*
+                _ => None,
+            }
+        };
+    }
+    if planar::Planar::applies(nominal) && m == 3 {
+        let b = planar::Planar::new(nominal);
+        try_sizes!(b, 3, 3, [(1, 4), (2, 5), (3, 6), (4, 7), (5, 8), (6, 9)])
+    } else if nominal.nfree_vehicle() == 6 && m == 6 {
+        let b = spatial::Spatial::new(nominal);
+        try_sizes!(b, 6, 6, [(1, 7), (2, 8), (3, 9), (4, 10), (5, 11), (6, 12)])
+    } else {
+        None
+    }
+}

@@ -1,0 +1,235 @@
+//! The in-plane backend of the fixed-size loop, for planar models (the paper's system):
+//! kinematics, task error and Jacobians on the in-plane poses of [`crate::planar`], the
+//! SMC's terms by [`crate::planar::rnea_two_velocity`] and [`crate::planar::crba`]. For a
+//! planar model at a pure-pitch attitude these equal the spatial ones exactly (up to
+//! rounding): every rotation is about y, so the out-of-plane rows are zero and the
+//! in-plane rows need only the in-plane components ([`crate::planar`]).
+
+use super::{spatial, Backend, ControlDynamics, PoseError, TaskKinematics, VehiclePose};
+use crate::data::Data;
+use crate::model::Model;
+use crate::planar::{self, about_y, Pose2, TwoVelocityOut};
+use crate::trajectory::{rotation_vector, TipTarget};
+use nalgebra::{Matrix3, SVector, UnitQuaternion, Vector3};
+
+/// In-plane kinematics and dynamics, with the per-model constants precomputed.
+#[derive(Clone, Debug)]
+pub struct Planar {
+    data: Data,
+    /// The tool frame in the last link's frame.
+    tip: Pose2,
+    /// The y coordinate of each body frame relative to the vehicle's (rotations about y do
+    /// not change it), and of the tool frame.
+    body_y: Vec<f64>,
+    tip_y: f64,
+}
+
+impl Planar {
+    /// Whether `model` is planar in the exact sense of [`planar::model_is_planar`], with
+    /// a tool frame rotated about y and at most [`planar::MAX_BODIES`] bodies.
+    pub fn applies(model: &Model) -> bool {
+        planar::model_is_planar(model)
+            && about_y(&model.tip.rot)
+            && model.bodies.len() <= planar::MAX_BODIES
+    }
+
+    pub fn new(model: &Model) -> Self {
+        let mut body_y = vec![0.0; model.bodies.len()];
+        for (k, j) in model.joints.iter().enumerate() {
+            body_y[k + 1] = body_y[k] + j.origin.pos.y;
+        }
+        let last = body_y[body_y.len() - 1];
+        Self {
+            data: Data::new(model),
+            tip: Pose2::of(&model.tip),
+            body_y,
+            tip_y: last + model.tip.pos.y,
+        }
+    }
+
+    /// In-plane poses of every body for (`pose`, `q`) (the attitude must be a pure pitch:
+    /// the planar reference and plant keep it one exactly); returns the attitude matrix.
+    fn update(&mut self, model: &Model, pose: VehiclePose<'_>, q: &[f64]) -> Matrix3<f64> {
+        let rot = pose.attitude.to_rotation_matrix().into_inner();
+        debug_assert!(
+            about_y(&rot),
+            "the planar backend needs a pure-pitch attitude"
+        );
+        planar::update(model, &mut self.data, pose.position, &rot, q);
+        rot
+    }
+}
+
+/// The rotation angle about y of a rotation about y from its (cos, sin) = (R₀₀, R₀₂), as
+/// the rotation vector of [`rotation_vector`] gives it (in (−π, π]).
+#[inline]
+fn angle(c: f64, s: f64) -> f64 {
+    s.atan2(c)
+}
+
+impl<const N: usize> Backend<N> for Planar {
+    fn task(
+        &mut self,
+        model: &Model,
+        pose: VehiclePose<'_>,
+        q: &[f64],
+        target: &TipTarget,
+    ) -> TaskKinematics<N> {
+        let rot = self.update(model, pose, q);
+        let bodies = &self.data.planar.bodies;
+        let nb = model.bodies.len();
+        let base = bodies[0].world;
+        let y0 = pose.position.y;
+        let tip = bodies[nb - 1].world.compose(&self.tip);
+        let tip_y = y0 + self.tip_y;
+        let mut out = TaskKinematics::<N>::default();
+        // Task error: the target rotation is about y in the planar tasks; otherwise the
+        // general log map of R_d Rᵀ.
+        let eo_y = if about_y(&target.rotation) {
+            let (cd, sd) = (target.rotation[(0, 0)], target.rotation[(0, 2)]);
+            let (ct, st) = (tip.r00, tip.r02);
+            [0.0, angle(cd * ct + sd * st, sd * ct - cd * st), 0.0]
+        } else {
+            let r = Matrix3::new(tip.r00, 0.0, tip.r02, 0.0, 1.0, 0.0, tip.r20, 0.0, tip.r22);
+            rotation_vector(&(target.rotation * r.transpose())).into()
+        };
+        out.error = [
+            target.position.x - tip.px,
+            target.position.y - tip_y,
+            target.position.z - tip.pz,
+            eo_y[0],
+            eo_y[1],
+            eo_y[2],
+        ];
+        // Centres of gravity and buoyancy.
+        let (mut m_tot, mut v_tot) = (0.0, 0.0);
+        let (mut mc, mut vb) = (Vector3::zeros(), Vector3::zeros());
+        for ((b, s), y) in model.bodies.iter().zip(bodies.iter()).zip(&self.body_y) {
+            let (gx, gz) = s.world.transform_point(b.com.x, b.com.z);
+            let (bx, bz) = s.world.transform_point(b.cob.x, b.cob.z);
+            m_tot += b.mass;
+            v_tot += b.volume;
+            mc += Vector3::new(gx, y0 + y + b.com.y, gz) * b.mass;
+            vb += Vector3::new(bx, y0 + y + b.cob.y, bz) * b.volume;
+        }
+        let r_cg = mc / m_tot;
+        let r_cb = if v_tot > 0.0 {
+            vb / v_tot
+        } else {
+            *pose.position
+        };
+        let d = r_cg - r_cb;
+        // Tool Jacobian rows x, z, ω_y and centre Jacobian rows x, z (the others are zero).
+        let (rx, rz) = (tip.px - base.px, tip.pz - base.pz);
+        out.jac[(0, 0)] = base.r00;
+        out.jac[(2, 0)] = base.r20;
+        out.jac[(0, 1)] = base.r02;
+        out.jac[(2, 1)] = base.r22;
+        out.jac[(0, 2)] = rz;
+        out.jac[(2, 2)] = -rx;
+        out.jac[(4, 2)] = 1.0;
+        out.jd[(0, 2)] = d.z;
+        out.jd[(2, 2)] = -d.x;
+        let (mut smx, mut smz, mut svx, mut svz) = (0.0, 0.0, 0.0, 0.0);
+        let (mut m_sub, mut v_sub) = (0.0, 0.0);
+        for i in (1..nb).rev() {
+            let b = &model.bodies[i];
+            let w = &bodies[i].world;
+            let (gx, gz) = w.transform_point(b.com.x, b.com.z);
+            let (bx, bz) = w.transform_point(b.cob.x, b.cob.z);
+            smx += gx * b.mass;
+            smz += gz * b.mass;
+            svx += bx * b.volume;
+            svz += bz * b.volume;
+            m_sub += b.mass;
+            v_sub += b.volume;
+            let a = model.joints[i - 1].axis.y;
+            let col = 3 + i - 1;
+            // axis × (p − p_w) with axis = a e_y: a (Δz, ·, −Δx).
+            out.jac[(0, col)] = a * (tip.pz - w.pz);
+            out.jac[(2, col)] = -a * (tip.px - w.px);
+            out.jac[(4, col)] = a;
+            let (cgx, cgz) = (
+                a * (smz - w.pz * m_sub) / m_tot,
+                -a * (smx - w.px * m_sub) / m_tot,
+            );
+            let (cbx, cbz) = if v_tot > 0.0 {
+                (
+                    a * (svz - w.pz * v_sub) / v_tot,
+                    -a * (svx - w.px * v_sub) / v_tot,
+                )
+            } else {
+                (0.0, 0.0)
+            };
+            out.jd[(0, col)] = cgx - cbx;
+            out.jd[(2, col)] = cgz - cbz;
+        }
+        out.d = d;
+        // Roll and pitch as `redundancy::roll_pitch` gives them for a rotation about y.
+        out.roll = rot[(2, 1)].atan2(rot[(2, 2)]);
+        out.pitch = -rot[(2, 0)].clamp(-1.0, 1.0).asin();
+        out
+    }
+
+    fn pose_error(
+        &self,
+        actual: VehiclePose<'_>,
+        desired: VehiclePose<'_>,
+        (v, w): (&Vector3<f64>, &Vector3<f64>),
+        (vd, wd): (&Vector3<f64>, &Vector3<f64>),
+    ) -> PoseError {
+        let pitch_only = |a: &UnitQuaternion<f64>| a.i == 0.0 && a.k == 0.0;
+        if !(pitch_only(actual.attitude) && pitch_only(desired.attitude)) {
+            return spatial::pose_error(actual, desired, (v, w), (vd, wd));
+        }
+        let r = actual.attitude.to_rotation_matrix().into_inner();
+        let rd = desired.attitude.to_rotation_matrix().into_inner();
+        let (c, s) = (r[(0, 0)], r[(0, 2)]);
+        let (cd, sd) = (rd[(0, 0)], rd[(0, 2)]);
+        // R_e = Rᵀ R_d, a rotation about y by θ_d − θ.
+        let (ce, se) = (c * cd + s * sd, c * sd - s * cd);
+        let dp = desired.position - actual.position;
+        let ep = Vector3::new(c * dp.x - s * dp.z, dp.y, s * dp.x + c * dp.z);
+        let wy = w.y;
+        PoseError {
+            position: ep,
+            orientation: Vector3::new(0.0, angle(ce, se), 0.0),
+            // −ω × e_p + R_e v_d − v with ω = ω_y e_y.
+            position_rate: Vector3::new(
+                -wy * ep.z + ce * vd.x + se * vd.z - v.x,
+                vd.y - v.y,
+                wy * ep.x - se * vd.x + ce * vd.z - v.z,
+            ),
+            // J_r⁻¹(e_o) is the identity on the y axis.
+            orientation_rate: Vector3::new(0.0, wd.y - wy, 0.0),
+        }
+    }
+
+    fn dynamics(
+        &mut self,
+        model: &Model,
+        pose: VehiclePose<'_>,
+        q: &[f64],
+        zeta: &SVector<f64, N>,
+        zeta_r: &SVector<f64, N>,
+        zeta_r_dot: &SVector<f64, N>,
+        out: &mut ControlDynamics<N>,
+    ) {
+        self.update(model, pose, q);
+        planar::rnea_two_velocity(
+            model,
+            &mut self.data,
+            zeta.as_slice(),
+            zeta_r.as_slice(),
+            zeta_r_dot.as_slice(),
+            TwoVelocityOut {
+                tau: out.tau.as_mut_slice(),
+                unit_mass: out.unit_mass.as_mut_slice(),
+                unit_coriolis: out.unit_coriolis.as_mut_slice(),
+                unit_gravity: out.unit_gravity.as_mut_slice(),
+            },
+        );
+        planar::crba(model, &mut self.data);
+        out.mass.copy_from(&self.data.mass);
+    }
+}

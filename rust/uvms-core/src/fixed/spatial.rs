@@ -1,0 +1,171 @@
+//! The general spatial backend of the fixed-size loop: the crate's kinematics
+//! ([`crate::kinematics`]), two-velocity RNEA ([`crate::smc::rnea_two_velocity`]) and CRBA
+//! ([`crate::dynamics::crba`]), with their results copied into fixed-size matrices.
+
+use super::{Backend, ControlDynamics, PoseError, TaskKinematics, VehiclePose};
+use crate::data::Data;
+use crate::dynamics;
+use crate::kinematics;
+use crate::model::Model;
+use crate::redundancy::roll_pitch;
+use crate::smc::{right_jacobian_inverse, rnea_two_velocity, RneaScratch, TwoVelocityTerms};
+use crate::trajectory::{rotation_vector, TipTarget};
+use nalgebra::{SVector, Vector3};
+
+/// Spatial kinematics and dynamics on a model's [`Data`].
+#[derive(Clone, Debug)]
+pub struct Spatial {
+    data: Data,
+    scratch: RneaScratch,
+}
+
+impl Spatial {
+    pub fn new(model: &Model) -> Self {
+        Self {
+            data: Data::new(model),
+            scratch: RneaScratch::new(model),
+        }
+    }
+}
+
+/// The SMC's pose error (Eq. 26) of a vehicle pose against a desired one, body frame,
+/// with its exact derivative: e_p = Rᵀ(p_d − p), e_o = log(Rᵀ R_d),
+/// ė_p = −ω × e_p + R_e v_d − v, ė_o = J_r⁻¹(e_o)(ω_d − R_eᵀ ω), R_e = Rᵀ R_d.
+pub fn pose_error(
+    actual: VehiclePose<'_>,
+    desired: VehiclePose<'_>,
+    (v, w): (&Vector3<f64>, &Vector3<f64>),
+    (vd, wd): (&Vector3<f64>, &Vector3<f64>),
+) -> PoseError {
+    let rot = actual.attitude.to_rotation_matrix().into_inner();
+    let rot_d = desired.attitude.to_rotation_matrix().into_inner();
+    let re = rot.transpose() * rot_d;
+    let ep = rot.transpose() * (desired.position - actual.position);
+    let eo = rotation_vector(&re);
+    PoseError {
+        position: ep,
+        orientation: eo,
+        position_rate: -w.cross(&ep) + re * vd - v,
+        orientation_rate: right_jacobian_inverse(&eo) * (wd - re.transpose() * w),
+    }
+}
+
+impl<const N: usize> Backend<N> for Spatial {
+    fn task(
+        &mut self,
+        model: &Model,
+        pose: VehiclePose<'_>,
+        q: &[f64],
+        target: &TipTarget,
+    ) -> TaskKinematics<N> {
+        let rot = pose.attitude.to_rotation_matrix().into_inner();
+        let data = &mut self.data;
+        kinematics::update(model, data, pose.position, &rot, q);
+        let tip = kinematics::end_effector(model, data);
+        let ep = target.position - tip.pos;
+        let eo = rotation_vector(&(target.rotation * tip.rot.transpose()));
+        let mut out = TaskKinematics::<N> {
+            error: [ep.x, ep.y, ep.z, eo.x, eo.y, eo.z],
+            ..Default::default()
+        };
+        // Tool and centre Jacobians (as `kinematics::jacobian` and
+        // `redundancy::center_jacobians`).
+        let base = data.world[0];
+        let (mut m_tot, mut v_tot) = (0.0, 0.0);
+        let (mut mc, mut vb) = (Vector3::zeros(), Vector3::zeros());
+        for (b, w) in model.bodies.iter().zip(data.world.iter()) {
+            m_tot += b.mass;
+            v_tot += b.volume;
+            mc += w.transform_point(&b.com) * b.mass;
+            vb += w.transform_point(&b.cob) * b.volume;
+        }
+        let r_cg = mc / m_tot;
+        let r_cb = if v_tot > 0.0 { vb / v_tot } else { base.pos };
+        let r = tip.pos - base.pos;
+        for (k, &i) in model.free_vehicle.iter().enumerate() {
+            let (lin, ang, d) = if i < 3 {
+                (
+                    base.rot.column(i).into_owned(),
+                    Vector3::zeros(),
+                    Vector3::zeros(),
+                )
+            } else {
+                let e = base.rot.column(i - 3).into_owned();
+                (e.cross(&r), e, e.cross(&(r_cg - r_cb)))
+            };
+            out.jac.fixed_view_mut::<3, 1>(0, k).copy_from(&lin);
+            out.jac.fixed_view_mut::<3, 1>(3, k).copy_from(&ang);
+            out.jd.fixed_view_mut::<3, 1>(0, k).copy_from(&d);
+        }
+        let nf = model.nfree_vehicle();
+        let nb = model.bodies.len();
+        let (mut sm, mut sv) = (Vector3::zeros(), Vector3::zeros());
+        let (mut m_sub, mut v_sub) = (0.0, 0.0);
+        for i in (1..nb).rev() {
+            let b = &model.bodies[i];
+            let w = &data.world[i];
+            sm += w.transform_point(&b.com) * b.mass;
+            sv += w.transform_point(&b.cob) * b.volume;
+            m_sub += b.mass;
+            v_sub += b.volume;
+            let axis = w.rot * model.joints[i - 1].axis;
+            let cg = axis.cross(&(sm - w.pos * m_sub)) / m_tot;
+            let cb = if v_tot > 0.0 {
+                axis.cross(&(sv - w.pos * v_sub)) / v_tot
+            } else {
+                Vector3::zeros()
+            };
+            let col = nf + i - 1;
+            out.jac
+                .fixed_view_mut::<3, 1>(0, col)
+                .copy_from(&axis.cross(&(tip.pos - w.pos)));
+            out.jac.fixed_view_mut::<3, 1>(3, col).copy_from(&axis);
+            out.jd.fixed_view_mut::<3, 1>(0, col).copy_from(&(cg - cb));
+        }
+        out.d = r_cg - r_cb;
+        (out.roll, out.pitch) = roll_pitch(&base.rot);
+        out
+    }
+
+    fn pose_error(
+        &self,
+        actual: VehiclePose<'_>,
+        desired: VehiclePose<'_>,
+        twist: (&Vector3<f64>, &Vector3<f64>),
+        twist_desired: (&Vector3<f64>, &Vector3<f64>),
+    ) -> PoseError {
+        pose_error(actual, desired, twist, twist_desired)
+    }
+
+    fn dynamics(
+        &mut self,
+        model: &Model,
+        pose: VehiclePose<'_>,
+        q: &[f64],
+        zeta: &SVector<f64, N>,
+        zeta_r: &SVector<f64, N>,
+        zeta_r_dot: &SVector<f64, N>,
+        out: &mut ControlDynamics<N>,
+    ) {
+        let rot = pose.attitude.to_rotation_matrix().into_inner();
+        let data = &mut self.data;
+        kinematics::update(model, data, pose.position, &rot, q);
+        rnea_two_velocity(
+            model,
+            data,
+            &mut self.scratch,
+            zeta.as_slice(),
+            zeta_r.as_slice(),
+            zeta_r_dot.as_slice(),
+            TwoVelocityTerms::ALL,
+            out.tau.as_mut_slice(),
+        );
+        let sc = &self.scratch;
+        out.unit_mass.copy_from_slice(sc.unit_mass.as_slice());
+        out.unit_coriolis
+            .copy_from_slice(sc.unit_coriolis.as_slice());
+        out.unit_gravity.copy_from_slice(sc.unit_gravity.as_slice());
+        dynamics::crba(model, data);
+        out.mass.copy_from(&data.mass);
+    }
+}

@@ -1,0 +1,246 @@
+//! The fixed-size closed loop (`uvms_core::fixed`) against the general one it compiles:
+//! the same ζ_d, ζ̇_d, thrusts and torques to rounding, step after step, on both backends
+//! (in-plane for `paper-planar`, spatial for `paper-6dof`), with a payload the controller
+//! does not know, a current, null-space actions, forced damped least squares and random
+//! starts.
+
+use nalgebra::{DVector, UnitQuaternion, Vector3};
+use uvms_core::batch::controller_loop;
+use uvms_core::control::{ClosedLoop, Controller};
+use uvms_core::fixed::{self, planar::Planar, spatial::Spatial, FixedLoop};
+use uvms_core::task::{ActionMode, TaskConfig};
+use uvms_core::trajectory::{TimeScaling, TipTrajectory};
+use uvms_core::{kinematics, Data, Model, State};
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+/// Largest |a − b| relative to max(1, |b|) over the entries.
+fn rel(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+        .fold(0.0, f64::max)
+}
+
+#[derive(Clone, Copy)]
+struct Case {
+    payload: f64,
+    current: [f64; 3],
+    /// Null-space action γ (same on every DOF), per unit.
+    gamma: f64,
+    /// Force the damped least squares (σ₀ above the task Jacobian's σ_min).
+    damped: bool,
+    /// Start the joints at this fraction of their half range from the middle (alternating
+    /// sides; inside the joint-limit buffer above 0.8), or at random within 0.6 when 0.
+    joints_at: f64,
+    seed: u64,
+}
+
+/// The general loop of the batch's controller for `model`, with σ₀ raised when `damped`.
+fn general(model: &Model, damped: bool) -> ClosedLoop {
+    let cfg = TaskConfig {
+        action_mode: ActionMode::Residual,
+        ..TaskConfig::default()
+    };
+    let mut cl = controller_loop(model, &cfg).unwrap();
+    if damped {
+        cl.reference.resolver.config.dls.threshold = 3.0;
+    }
+    cl
+}
+
+/// Run both loops side by side from the same start for `periods` control periods; the
+/// plant state of the general run drives both controllers (so that only the controllers
+/// are compared). The reference of `fast` starts with its joint angles scaled by
+/// 1 + `perturb`. Returns the worst relative differences of (ζ_d, ζ̇_d, thrust, τ).
+fn compare(
+    model: &Model,
+    fast: &mut dyn Controller,
+    slow: &mut ClosedLoop,
+    case: Case,
+    periods: usize,
+    perturb: f64,
+) -> [f64; 4] {
+    let mut rng = Rng(case.seed);
+    let mut plant = model
+        .with_payload(case.payload, case.payload / 5000.0)
+        .unwrap();
+    plant.env.current = Vector3::from(case.current);
+    let nominal = model.with_payload(0.0, 0.0).unwrap();
+    let (nj, nd) = (model.njoints(), model.ndof());
+    let mut state = State::zeros(model);
+    for (k, (q, j)) in state.q.iter_mut().zip(model.joints.iter()).enumerate() {
+        let (mid, half) = (0.5 * (j.lower + j.upper), 0.5 * (j.upper - j.lower));
+        let side = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let r = rng.next();
+        *q = if case.joints_at > 0.0 {
+            mid + side * case.joints_at * half
+        } else {
+            mid + 0.6 * half * r
+        };
+    }
+    if model.nfree_vehicle() == 6 {
+        state.attitude = UnitQuaternion::from_euler_angles(0.1 * rng.next(), 0.1 * rng.next(), 0.0);
+    }
+    let mut data = Data::new(model);
+    let rot = state.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(model, &mut data, &state.position, &rot, state.q.as_slice());
+    let start = kinematics::end_effector(model, &data);
+    let offset = Vector3::new(2.0 * rng.next(), 0.5 * rng.next(), 1.5 * rng.next());
+    let turn = Vector3::new(0.0, 0.3 * rng.next(), 0.0);
+    let line = TipTrajectory::line_by(start, offset, turn, 0.0, 3.0, TimeScaling::Cubic).unwrap();
+    let gamma = DVector::from_fn(nd, |k, _| case.gamma * (1.0 + 0.1 * k as f64));
+    let mut start = state.clone();
+    start.q *= 1.0 + perturb;
+    for (c, s) in [
+        (&mut *fast as &mut dyn Controller, &start),
+        (slow as &mut dyn Controller, &state),
+    ] {
+        c.set_gamma(gamma.as_slice());
+        c.reset(&nominal, s, &line, 0.0).unwrap();
+    }
+    let mut worst = [0.0f64; 4];
+    let mut shadow = state.clone();
+    for _ in 0..periods {
+        let (zd, zdd) = fast.desired_zeta();
+        let (gzd, gzdd) = Controller::desired_zeta(slow);
+        worst[0] = worst[0].max(rel(zd, gzd));
+        worst[1] = worst[1].max(rel(zdd, gzdd));
+        fast.control(&nominal, &state).unwrap();
+        Controller::control(slow, &nominal, &state).unwrap();
+        let (ft, fa) = fast.actuators();
+        let (st, sa) = Controller::actuators(slow);
+        worst[2] = worst[2].max(rel(ft, st));
+        worst[3] = worst[3].max(rel(&fa[..nd - nj], &sa[..nd - nj]).max(rel(fa, sa)));
+        shadow.copy_from(&state);
+        fast.advance(&plant, &nominal, &mut shadow, &line).unwrap();
+        Controller::advance(slow, &plant, &nominal, &mut state, &line).unwrap();
+    }
+    // The fast loop integrated its own copy of the plant from the same states: equal too.
+    assert!(
+        rel(shadow.zeta.as_slice(), state.zeta.as_slice()) < 1e-9,
+        "plant step"
+    );
+    worst
+}
+
+fn cases() -> Vec<Case> {
+    let base = Case {
+        payload: 0.0,
+        current: [0.0; 3],
+        gamma: 0.0,
+        damped: false,
+        joints_at: 0.0,
+        seed: 1,
+    };
+    vec![
+        base,
+        Case {
+            payload: 10.0,
+            seed: 2,
+            ..base
+        },
+        Case {
+            payload: 6.0,
+            current: [0.3, 0.0, -0.2],
+            seed: 3,
+            ..base
+        },
+        Case {
+            payload: 3.0,
+            gamma: 0.2,
+            seed: 4,
+            ..base
+        },
+        Case {
+            payload: 8.0,
+            damped: true,
+            seed: 5,
+            ..base
+        },
+        Case {
+            payload: 5.0,
+            joints_at: 0.9,
+            seed: 6,
+            ..base
+        },
+    ]
+}
+
+fn check(name: &str, backend_planar: bool) {
+    let model = Model::preset(name).unwrap();
+    let nominal = model.with_payload(0.0, 0.0).unwrap();
+    for case in cases() {
+        let mut slow = general(&model, case.damped);
+        let mut fast: Box<dyn Controller> = if backend_planar {
+            Box::new(
+                FixedLoop::<Planar, 6, 3, 3, 3>::new(&slow, &nominal, Planar::new(&nominal))
+                    .unwrap(),
+            )
+        } else {
+            Box::new(
+                FixedLoop::<Spatial, 9, 6, 6, 3>::new(&slow, &nominal, Spatial::new(&nominal))
+                    .unwrap(),
+            )
+        };
+        // Two seconds of the task (1000 controller periods).
+        let worst = compare(&model, fast.as_mut(), &mut slow, case, 1000, 0.0);
+        // The rounding floor: the general loop against itself with its reference started
+        // one rounding error away (joints × (1 + 2⁻⁵²)). The sliding-mode gains amplify
+        // rounding (K2/Φ is large inside the thin boundary layer, and ζ̇_d is a central
+        // difference over 0.1 ms), so "equal to rounding" means within this floor.
+        let mut twin = general(&model, case.damped);
+        let mut slow2 = general(&model, case.damped);
+        let floor = compare(&model, &mut twin, &mut slow2, case, 1000, f64::EPSILON);
+        println!(
+            "{name} payload {} current {:?} gamma {} damped {}: fixed vs general {:.1e} {:.1e} {:.1e} {:.1e}; floor {:.1e} {:.1e} {:.1e} {:.1e} (ζ_d, ζ̇_d, thrust, τ)",
+            case.payload, case.current, case.gamma, case.damped,
+            worst[0], worst[1], worst[2], worst[3], floor[0], floor[1], floor[2], floor[3]
+        );
+        assert!(worst[0] < 1e-12, "{name}: ζ_d {worst:?}");
+        for k in 0..4 {
+            assert!(
+                worst[k] <= 10.0 * floor[k].max(1e-14),
+                "{name}: entry {k} of {worst:?} beyond 10x the rounding floor {floor:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn planar_fixed_loop_equals_the_general_loop() {
+    check("paper-planar", true);
+}
+
+#[test]
+fn spatial_fixed_loop_equals_the_general_loop() {
+    check("paper-6dof", false);
+}
+
+#[test]
+fn compile_picks_the_fixed_loop_for_the_presets_and_falls_back_otherwise() {
+    for (name, fixed_expected) in [("paper-planar", true), ("paper-6dof", true)] {
+        let model = Model::preset(name).unwrap();
+        let nominal = model.with_payload(0.0, 0.0).unwrap();
+        let c = fixed::compile(general(&model, false), &nominal);
+        let is_general = format!("{c:?}").starts_with("ClosedLoop");
+        assert_eq!(!is_general, fixed_expected, "{name}");
+    }
+    // The paper's scalar Eq. 34 is not compiled: the general loop runs it.
+    let model = Model::preset("paper-planar").unwrap();
+    let nominal = model.with_payload(0.0, 0.0).unwrap();
+    let mut cl = general(&model, false);
+    cl.smc.config.k2_rule = uvms_core::smc::K2Rule::Eq34;
+    let c = fixed::compile(cl, &nominal);
+    assert!(format!("{c:?}").starts_with("ClosedLoop"));
+}
