@@ -1151,6 +1151,11 @@ fn controlled_step(
     }
     let e0 = *cl.energy();
     let mut ok = true;
+    if cfg.action_mode == ActionMode::Residual {
+        // The residual in actuator units, the same for every period of the step.
+        let Worker { thrust, tau, .. } = w;
+        scale_action(model, act, thrust, &mut tau[nf..]);
+    }
     for _ in 0..cfg.inner_steps() {
         if cl.control(sh.base, &w.state).is_err() {
             ok = false;
@@ -1158,7 +1163,6 @@ fn controlled_step(
         }
         if cfg.action_mode == ActionMode::Residual {
             let Worker { thrust, tau, .. } = w;
-            scale_action(model, act, thrust, &mut tau[nf..]);
             let (out_thrust, out_tau) = cl.actuators_mut();
             for (j, t) in model.thrusters.list.iter().enumerate() {
                 let f = out_thrust[j] + cfg.residual_scale * thrust[j];

@@ -16,6 +16,7 @@ pub mod fixed;
 pub mod hydro;
 pub mod integrate;
 pub mod kinematics;
+pub mod linalg;
 pub mod model;
 pub mod paper;
 pub mod planar;

@@ -295,12 +295,27 @@ pub fn sync_from_spatial(data: &mut Data) {
 /// angles `q` (rad, n). The spatial poses `data.local`/`data.world` are not touched.
 /// Requires [`model_is_planar`].
 pub fn update(model: &Model, data: &mut Data, pos: &Vector3<f64>, rot: &Matrix3<f64>, q: &[f64]) {
+    update_with(model, data, pos, rot, |k| {
+        (model.joints[k].axis.y * q[k]).sin_cos()
+    });
+}
+
+/// [`update`] with the joint rotations given as (sin, cos) of each joint's angle about +y
+/// (a_y q_k, a_y = ±1 the axis) by `trig(k)`.
+#[inline]
+pub fn update_with(
+    model: &Model,
+    data: &mut Data,
+    pos: &Vector3<f64>,
+    rot: &Matrix3<f64>,
+    mut trig: impl FnMut(usize) -> (f64, f64),
+) {
     debug_assert!(model_is_planar(model) && about_y(rot));
     let p = &mut data.planar.bodies[..model.bodies.len()];
     p[0].world = Pose2::of(&Pose::new(*rot, *pos));
-    for (k, (j, qk)) in model.joints.iter().zip(q).enumerate() {
+    for (k, j) in model.joints.iter().enumerate() {
         // Rotation by q about ±y: in (x, z) coordinates [[c, s], [−s, c]] for +y.
-        let (s, c) = (j.axis.y * qk).sin_cos();
+        let (s, c) = trig(k);
         let joint = Pose2 {
             r00: c,
             r02: s,

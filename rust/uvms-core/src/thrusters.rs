@@ -121,10 +121,16 @@ impl Thrusters {
     /// Ideal (actuator-disk, momentum theory) shaft power of each thruster at rest in the
     /// water, summed: Σ |T_j|^{3/2} / √(2 ρ A_j), W. The one energy model for thrusters.
     pub fn ideal_power(&self, thrust: &[f64], rho: f64) -> f64 {
-        self.list
+        // |T|^{3/2} as |T| √|T| (one square root instead of a power).
+        let p: f64 = self
+            .list
             .iter()
             .zip(thrust.iter())
-            .map(|(t, f)| f.abs().powf(1.5) / (2.0 * rho * t.disk_area).sqrt())
-            .sum()
+            .map(|(t, f)| {
+                let a = f.abs();
+                a * a.sqrt() / (2.0 * t.disk_area).sqrt()
+            })
+            .sum();
+        p / rho.sqrt()
     }
 }

@@ -1,20 +1,22 @@
 //! The stepping path allocates nothing: a counting global allocator watches forward
 //! dynamics, RK4 / DP5 / semi-implicit Euler steps and batched environment steps (1 and 2
-//! threads, with autoresets) after the scratch has been built. With 2 threads, only
+//! threads, with autoresets; every action mode, so the paper's controller too) after the
+//! scratch has been built. With 2 threads, only
 //! rayon's job boxes allocate: a fixed number per batched step (the pool worker's share
 //! and its keep-warm spin), never per environment. One test function: the counter is
 //! global, so nothing else may run concurrently in this binary.
 
 use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
-use uvms_core::task::TaskConfig;
+use uvms_core::task::{ActionMode, TaskConfig};
 use uvms_core::{dynamics, kinematics, Data, Integrator, Model, State, Stepper};
 
 mod common;
-use common::allocations;
+use common::{allocations, allocations_here};
 
 #[test]
 fn stepping_does_not_allocate() {
     common::assert_counting();
+    common::watch_this_thread();
     for name in ["paper-planar", "paper-6dof"] {
         let model = Model::preset(name).unwrap();
         let mut stepper = Stepper::new(&model);
@@ -47,13 +49,24 @@ fn stepping_does_not_allocate() {
         );
     }
 
-    for (threads, num_envs) in [(1, 16), (2, 16), (2, 64)] {
+    let runs = [
+        ("paper-planar", ActionMode::Torque, 1, 16),
+        // The controller modes, on both backends of the fixed-size controller.
+        ("paper-planar", ActionMode::Residual, 1, 16),
+        ("paper-planar", ActionMode::Nullspace, 1, 16),
+        ("paper-6dof", ActionMode::Residual, 1, 8),
+        ("paper-6dof", ActionMode::Nullspace, 1, 8),
+        ("paper-planar", ActionMode::Torque, 2, 16),
+        ("paper-planar", ActionMode::Torque, 2, 64),
+    ];
+    for (name, action_mode, threads, num_envs) in runs {
         // Short episodes so that SAME_STEP autoresets happen inside the measured steps.
         let cfg = TaskConfig {
             episode_seconds: 0.2,
+            action_mode,
             ..TaskConfig::default()
         };
-        let model = Model::preset("paper-planar").unwrap();
+        let model = Model::preset(name).unwrap();
         let mut b = Batch::new(model, cfg, num_envs, threads, Autoreset::SameStep).unwrap();
         let (n, od) = (b.num_envs(), b.obs_dim());
         let (mut obs, mut fobs) = (vec![0f32; n * od], vec![0f32; n * od]);
@@ -65,7 +78,17 @@ fn stepping_does_not_allocate() {
         let mut resets = 0;
         let mut measured = 0;
         for k in 0..401 {
-            let before = allocations();
+            // With one thread every environment is stepped on this thread: count its
+            // allocations (a pool thread starting up or a dropped batch's winding down in the
+            // background is not the stepping path). With two, count every thread's.
+            let count = || {
+                if threads == 1 {
+                    allocations_here()
+                } else {
+                    allocations()
+                }
+            };
+            let before = count();
             let bufs = StepBuffers {
                 obs: &mut obs,
                 reward: &mut reward,
@@ -78,7 +101,7 @@ fn stepping_does_not_allocate() {
             };
             b.step(&acts, bufs).unwrap();
             if k > 0 {
-                measured += allocations() - before;
+                measured += count() - before;
             }
             resets += ended.iter().filter(|e| **e).count();
         }
@@ -86,7 +109,7 @@ fn stepping_does_not_allocate() {
         if threads == 1 {
             assert_eq!(
                 measured, 0,
-                "1 thread: {measured} allocations in 400 batch steps"
+                "{name} {action_mode:?}, 1 thread: {measured} allocations in 400 batch steps"
             );
         } else {
             // The calling thread steps chunks itself and hands the rest to the pool worker

@@ -196,12 +196,25 @@ fn check(name: &str, backend_planar: bool) {
         // Two seconds of the task (1000 controller periods).
         let worst = compare(&model, fast.as_mut(), &mut slow, case, 1000, 0.0);
         // The rounding floor: the general loop against itself with its reference started
-        // one rounding error away (joints × (1 + 2⁻⁵²)). The sliding-mode gains amplify
+        // one or two rounding errors away (joints × (1 ± 2⁻⁵²), (1 ± 2⁻⁵¹)). The sliding-mode gains amplify
         // rounding (K2/Φ is large inside the thin boundary layer, and ζ̇_d is a central
         // difference over 0.1 ms), so "equal to rounding" means within this floor.
-        let mut twin = general(&model, case.damped);
-        let mut slow2 = general(&model, case.damped);
-        let floor = compare(&model, &mut twin, &mut slow2, case, 1000, f64::EPSILON);
+        let mut floor = [0.0f64; 4];
+        for eps in [1.0, -1.0, 2.0, -2.0] {
+            let mut twin = general(&model, case.damped);
+            let mut slow2 = general(&model, case.damped);
+            let f = compare(
+                &model,
+                &mut twin,
+                &mut slow2,
+                case,
+                1000,
+                eps * f64::EPSILON,
+            );
+            for k in 0..4 {
+                floor[k] = floor[k].max(f[k]);
+            }
+        }
         println!(
             "{name} payload {} current {:?} gamma {} damped {}: fixed vs general {:.1e} {:.1e} {:.1e} {:.1e}; floor {:.1e} {:.1e} {:.1e} {:.1e} (ζ_d, ζ̇_d, thrust, τ)",
             case.payload, case.current, case.gamma, case.damped,

@@ -22,12 +22,13 @@ pub mod spatial;
 use crate::control::{ClosedLoop, ControlError, Controller, LoopConfig};
 use crate::energy::EnergyMeter;
 use crate::integrate::{State, Stepper};
+use crate::linalg::Ldlt;
 use crate::model::Model;
-use crate::redundancy::{euler_rate_matrix, ramp, IndexValue, IndexWeights};
+use crate::redundancy::{ramp, IndexValue, IndexWeights};
 use crate::smc::{apply_actuators, K2Rule};
 use crate::trajectory::{TipTarget, TipTrajectory};
 use nalgebra::{
-    Cholesky, Matrix6, Quaternion, SMatrix, SVector, SymmetricEigen, UnitQuaternion, Vector3,
+    Matrix3, Matrix6, Quaternion, SMatrix, SVector, SymmetricEigen, UnitQuaternion, Vector3,
     Vector4,
 };
 
@@ -41,9 +42,11 @@ pub struct TaskKinematics<const N: usize> {
     /// d = r_CG − r_CB of the whole system (earth frame, m) and J_CG − J_CB (3 x N).
     pub d: Vector3<f64>,
     pub jd: SMatrix<f64, 3, N>,
-    /// Vehicle roll and pitch (ZYX Euler, rad).
+    /// Vehicle roll and pitch (ZYX Euler, rad) and the Euler-rate map T(roll, pitch)
+    /// ([`crate::redundancy::euler_rate_matrix`]).
     pub roll: f64,
     pub pitch: f64,
+    pub euler_rate: Matrix3<f64>,
 }
 
 impl<const N: usize> Default for TaskKinematics<N> {
@@ -55,6 +58,7 @@ impl<const N: usize> Default for TaskKinematics<N> {
             jd: SMatrix::zeros(),
             roll: 0.0,
             pitch: 0.0,
+            euler_rate: Matrix3::identity(),
         }
     }
 }
@@ -104,14 +108,17 @@ pub struct VehiclePose<'a> {
 /// Kinematics and nominal dynamics of one kind of model for the fixed-size loop.
 pub trait Backend<const N: usize>: Clone + Send + Sync + std::fmt::Debug + 'static {
     /// Task error, tool and centre Jacobians and roll/pitch at configuration (`pose`,
-    /// joint angles `q`) for the tool target `target`.
+    /// joint angles `q`) for the tool target `target`, into `out` (entries that are zero for
+    /// the backend's kind of model may be left as they are: `out` is only ever written by
+    /// this backend).
     fn task(
         &mut self,
         model: &Model,
         pose: VehiclePose<'_>,
         q: &[f64],
         target: &TipTarget,
-    ) -> TaskKinematics<N>;
+        out: &mut TaskKinematics<N>,
+    );
 
     /// The SMC's body-frame pose error of `actual` against `desired`, with body twists
     /// (v, ω) of the actual and (v_d, ω_d) of the desired motion (free DOFs, zeros else).
@@ -176,7 +183,7 @@ struct Resolver<const N: usize, const M: usize, const J: usize> {
     w3: [f64; 2],
     buffer_start: f64,
     buffer_weight: f64,
-    /// Joint limits (lower, upper), rad, and the DOF index of each free vehicle angle.
+    /// Per joint: q_max + q_min and 1 / (q_max − q_min), rad and 1/rad.
     limits: [(f64, f64); J],
     /// For each free DOF k < NF: its index in ν (0..6).
     free: [usize; 6],
@@ -215,6 +222,7 @@ pub struct FixedLoop<B: Backend<N>, const N: usize, const M: usize, const NF: us
     tau_applied: Vec<f64>,
     qdot0: Vec<f64>,
     index: IndexValue,
+    kin: TaskKinematics<N>,
 }
 
 #[derive(Clone, Debug)]
@@ -277,7 +285,10 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             w3: w.w3,
             buffer_start: w.limit_buffer.start,
             buffer_weight: w.limit_buffer.weight,
-            limits: std::array::from_fn(|k| (nominal.joints[k].lower, nominal.joints[k].upper)),
+            limits: std::array::from_fn(|k| {
+                let j = &nominal.joints[k];
+                (j.upper + j.lower, 1.0 / (j.upper - j.lower))
+            }),
             free,
             nfree: NF,
             index_active: rc.kappa > 0.0 || !w.is_zero(),
@@ -323,6 +334,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             tau_applied: vec![0.0; N],
             qdot0: vec![0.0; J],
             index: IndexValue::default(),
+            kin: TaskKinematics::default(),
         })
     }
 
@@ -367,7 +379,9 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             position: &x.pos,
             attitude: &x.att,
         };
-        let k = self.backend.task(model, pose, x.q.as_slice(), &self.target);
+        self.backend
+            .task(model, pose, x.q.as_slice(), &self.target, &mut self.kin);
+        let k = &self.kin;
         let r = &self.resolver;
         let twist = self.target.twist();
         let jt = SMatrix::<f64, M, N>::from_fn(|a, c| k.jac[(r.rows[a], c)]);
@@ -376,10 +390,17 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             twist[row] + r.task_gain * k.error[row]
         });
         let mut jjt = jt * jt.transpose();
-        // Damping only below σ₀ (σ_min² < σ₀²): the general code's Cholesky test.
+        // No damping while σ_min ≥ σ₀, i.e. while J Jᵀ − σ₀² I is positive definite (the
+        // general code's test); trace((J Jᵀ)⁻¹) < 1/σ₀² proves it from the factorisation
+        // that the solve needs anyway, and the test itself runs only when that fails.
         let t2 = r.threshold * r.threshold;
-        let shifted = jjt - SMatrix::<f64, M, M>::identity() * t2;
-        if Cholesky::new(shifted).is_none() {
+        let mut factor = Ldlt::new(&jjt);
+        let undamped = match &factor {
+            Some(f) if f.inverse_trace() * t2 < 1.0 => true,
+            Some(_) => Ldlt::is_positive_definite(&(jjt - SMatrix::<f64, M, M>::identity() * t2)),
+            None => false,
+        };
+        if !undamped {
             // σ_min² is the least eigenvalue of J Jᵀ (M ≤ 6 rows; padded as the general
             // code does).
             let mut padded = Matrix6::identity() * (jjt.trace() + 1.0);
@@ -394,13 +415,15 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
                 for a in 0..M {
                     jjt[(a, a)] += damping;
                 }
+                factor = Ldlt::new(&jjt);
             }
         }
-        let ch = Cholesky::new(jjt).ok_or(ControlError::Singular)?;
+        let ch = factor.ok_or(ControlError::Singular)?;
         // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹.
-        let x_mat = ch.solve(&jt);
+        let mut x_mat = jt;
+        ch.solve_mut(&mut x_mat);
         let (index, grad) = if r.index_active {
-            r.index_gradient(&k, &x.q)
+            r.index_gradient(k, &x.q)
         } else {
             (IndexValue::default(), SVector::zeros())
         };
@@ -557,17 +580,17 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             dy,
         );
         let not_pd = || ControlError::Dynamics(crate::DynamicsError::NotPositiveDefinite);
-        let minv = Cholesky::new(dy.mass).ok_or_else(not_pd)?.inverse();
+        let minv = Ldlt::new(&dy.mass).ok_or_else(not_pd)?.inverse();
         // K1 = Γ^½ blockdiag(A_v, A_q) Γ^½, A_b = ((M̂⁻¹)_bb)⁻¹.
         let mut k1 = SMatrix::<f64, N, N>::zeros();
         if NF > 0 {
             let sub: SMatrix<f64, NF, NF> = minv.fixed_view::<NF, NF>(0, 0).into_owned();
-            let inv = Cholesky::new(sub).ok_or_else(not_pd)?.inverse();
+            let inv = Ldlt::new(&sub).ok_or_else(not_pd)?.inverse();
             k1.fixed_view_mut::<NF, NF>(0, 0).copy_from(&inv);
         }
         if J > 0 {
             let sub: SMatrix<f64, J, J> = minv.fixed_view::<J, J>(NF, NF).into_owned();
-            let inv = Cholesky::new(sub).ok_or_else(not_pd)?.inverse();
+            let inv = Ldlt::new(&sub).ok_or_else(not_pd)?.inverse();
             k1.fixed_view_mut::<J, J>(NF, NF).copy_from(&inv);
         }
         for a in 0..N {
@@ -626,9 +649,8 @@ impl<const N: usize, const M: usize, const J: usize> Resolver<N, M, J> {
         let nf = self.nfree;
         let mut j2 = 0.0;
         for j in 0..J {
-            let (lower, upper) = self.limits[j];
-            let span = upper - lower;
-            let qj = (2.0 * q[j] - (upper + lower)) / span;
+            let (sum, inv_span) = self.limits[j];
+            let qj = (2.0 * q[j] - sum) * inv_span;
             let over = qj.abs() - self.buffer_start;
             let (a, da) = if self.buffer_weight == 0.0 || over <= 0.0 {
                 (0.0, 0.0)
@@ -637,13 +659,13 @@ impl<const N: usize, const M: usize, const J: usize> Resolver<N, M, J> {
                 (over / width, qj.signum() / width)
             };
             j2 += 0.5 * self.w2[j] * qj * qj + 0.5 * self.buffer_weight * a * a;
-            g[nf + j] += (self.w2[j] * qj + self.buffer_weight * a * da) * 2.0 / span;
+            g[nf + j] += (self.w2[j] * qj + self.buffer_weight * a * da) * 2.0 * inv_span;
         }
         let (roll, pitch) = (k.roll, k.pitch);
         let j3 = 0.5 * (self.w3[0] * roll * roll + self.w3[1] * pitch * pitch);
         if self.w3[0] != 0.0 || self.w3[1] != 0.0 {
-            let t = euler_rate_matrix(roll, pitch);
-            let gw = t.transpose() * Vector3::new(self.w3[0] * roll, self.w3[1] * pitch, 0.0);
+            let gw =
+                k.euler_rate.transpose() * Vector3::new(self.w3[0] * roll, self.w3[1] * pitch, 0.0);
             for kk in 0..nf {
                 let i = self.free[kk];
                 if i >= 3 {

@@ -12,10 +12,63 @@ use crate::planar::{self, about_y, Pose2, TwoVelocityOut};
 use crate::trajectory::{rotation_vector, TipTarget};
 use nalgebra::{Matrix3, SVector, UnitQuaternion, Vector3};
 
+/// sin and cos of each joint angle, near the angles last computed in full: by the angle
+/// addition formulas with a Taylor series for the small difference d (|d| ≤ 1/16, series
+/// truncated below 1e-20), equal to `sin_cos` to rounding. The resolutions of one reference
+/// period and the controller at the plant state all evaluate joint angles within a few
+/// milliradians of each other, so almost every evaluation takes the short path.
+#[derive(Clone, Debug)]
+struct TrigCache {
+    angle: [f64; planar::MAX_BODIES],
+    sin: [f64; planar::MAX_BODIES],
+    cos: [f64; planar::MAX_BODIES],
+}
+
+impl TrigCache {
+    fn new() -> Self {
+        Self {
+            angle: [f64::NAN; planar::MAX_BODIES],
+            sin: [0.0; planar::MAX_BODIES],
+            cos: [1.0; planar::MAX_BODIES],
+        }
+    }
+
+    #[inline]
+    fn sin_cos(&mut self, k: usize, x: f64) -> (f64, f64) {
+        let d = x - self.angle[k];
+        if d.abs() <= 0.0625 {
+            let d2 = d * d;
+            // sin d = d − d³/3! + … − d¹¹/11!… to d⁹/9!; cos d to d¹⁰/10!.
+            let sd = d
+                * (1.0
+                    - d2 * (1.0 / 6.0)
+                        * (1.0
+                            - d2 * (1.0 / 20.0)
+                                * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))));
+            let cd = 1.0
+                - d2 * 0.5
+                    * (1.0
+                        - d2 * (1.0 / 12.0)
+                            * (1.0
+                                - d2 * (1.0 / 30.0)
+                                    * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)))));
+            let (sa, ca) = (self.sin[k], self.cos[k]);
+            (sa * cd + ca * sd, ca * cd - sa * sd)
+        } else {
+            let (s, c) = x.sin_cos();
+            self.angle[k] = x;
+            self.sin[k] = s;
+            self.cos[k] = c;
+            (s, c)
+        }
+    }
+}
+
 /// In-plane kinematics and dynamics, with the per-model constants precomputed.
 #[derive(Clone, Debug)]
 pub struct Planar {
     data: Data,
+    trig: TrigCache,
     /// The tool frame in the last link's frame.
     tip: Pose2,
     /// The y coordinate of each body frame relative to the vehicle's (rotations about y do
@@ -41,6 +94,7 @@ impl Planar {
         let last = body_y[body_y.len() - 1];
         Self {
             data: Data::new(model),
+            trig: TrigCache::new(),
             tip: Pose2::of(&model.tip),
             body_y,
             tip_y: last + model.tip.pos.y,
@@ -55,7 +109,10 @@ impl Planar {
             about_y(&rot),
             "the planar backend needs a pure-pitch attitude"
         );
-        planar::update(model, &mut self.data, pose.position, &rot, q);
+        let trig = &mut self.trig;
+        planar::update_with(model, &mut self.data, pose.position, &rot, |k| {
+            trig.sin_cos(k, model.joints[k].axis.y * q[k])
+        });
         rot
     }
 }
@@ -74,7 +131,8 @@ impl<const N: usize> Backend<N> for Planar {
         pose: VehiclePose<'_>,
         q: &[f64],
         target: &TipTarget,
-    ) -> TaskKinematics<N> {
+        out: &mut TaskKinematics<N>,
+    ) {
         let rot = self.update(model, pose, q);
         let bodies = &self.data.planar.bodies;
         let nb = model.bodies.len();
@@ -82,7 +140,6 @@ impl<const N: usize> Backend<N> for Planar {
         let y0 = pose.position.y;
         let tip = bodies[nb - 1].world.compose(&self.tip);
         let tip_y = y0 + self.tip_y;
-        let mut out = TaskKinematics::<N>::default();
         // Task error: the target rotation is about y in the planar tasks; otherwise the
         // general log map of R_d Rᵀ.
         let eo_y = if about_y(&target.rotation) {
@@ -165,10 +222,24 @@ impl<const N: usize> Backend<N> for Planar {
             out.jd[(2, col)] = cgz - cbz;
         }
         out.d = d;
-        // Roll and pitch as `redundancy::roll_pitch` gives them for a rotation about y.
+        // Roll and pitch as `redundancy::roll_pitch` gives them for a rotation about y by θ:
+        // roll 0 (π past ±90°, with the ZYX pitch then π − θ), and the Euler-rate map at
+        // them from the matrix entries (sin roll = 0, cos roll = ±1, cos pitch = |R₂₂|).
         out.roll = rot[(2, 1)].atan2(rot[(2, 2)]);
         out.pitch = -rot[(2, 0)].clamp(-1.0, 1.0).asin();
-        out
+        let c_roll = if rot[(2, 2)] < 0.0 { -1.0 } else { 1.0 };
+        let (c_pitch, s_pitch) = (rot[(2, 2)].abs(), -rot[(2, 0)]);
+        out.euler_rate = Matrix3::new(
+            1.0,
+            0.0,
+            c_roll * s_pitch / c_pitch,
+            0.0,
+            c_roll,
+            0.0,
+            0.0,
+            0.0,
+            c_roll / c_pitch,
+        );
     }
 
     fn pose_error(

@@ -7,7 +7,7 @@ use crate::data::Data;
 use crate::dynamics;
 use crate::kinematics;
 use crate::model::Model;
-use crate::redundancy::roll_pitch;
+use crate::redundancy::{euler_rate_matrix, roll_pitch};
 use crate::smc::{right_jacobian_inverse, rnea_two_velocity, RneaScratch, TwoVelocityTerms};
 use crate::trajectory::{rotation_vector, TipTarget};
 use nalgebra::{SVector, Vector3};
@@ -57,17 +57,15 @@ impl<const N: usize> Backend<N> for Spatial {
         pose: VehiclePose<'_>,
         q: &[f64],
         target: &TipTarget,
-    ) -> TaskKinematics<N> {
+        out: &mut TaskKinematics<N>,
+    ) {
         let rot = pose.attitude.to_rotation_matrix().into_inner();
         let data = &mut self.data;
         kinematics::update(model, data, pose.position, &rot, q);
         let tip = kinematics::end_effector(model, data);
         let ep = target.position - tip.pos;
         let eo = rotation_vector(&(target.rotation * tip.rot.transpose()));
-        let mut out = TaskKinematics::<N> {
-            error: [ep.x, ep.y, ep.z, eo.x, eo.y, eo.z],
-            ..Default::default()
-        };
+        out.error = [ep.x, ep.y, ep.z, eo.x, eo.y, eo.z];
         // Tool and centre Jacobians (as `kinematics::jacobian` and
         // `redundancy::center_jacobians`).
         let base = data.world[0];
@@ -124,7 +122,7 @@ impl<const N: usize> Backend<N> for Spatial {
         }
         out.d = r_cg - r_cb;
         (out.roll, out.pitch) = roll_pitch(&base.rot);
-        out
+        out.euler_rate = euler_rate_matrix(out.roll, out.pitch);
     }
 
     fn pose_error(
