@@ -29,7 +29,7 @@ impl<const M: usize> Ldlt<M> {
                 w[k] = l[(j, k)] * d[k];
                 dj -= l[(j, k)] * w[k];
             }
-            if !(dj > 0.0) {
+            if dj.is_nan() || dj <= 0.0 {
                 return None;
             }
             d[j] = dj;
@@ -62,10 +62,7 @@ impl<const M: usize> Ldlt<M> {
             col[i] = 1.0;
             sum += self.inv_d[i];
             for j in i + 1..M {
-                let mut v = 0.0;
-                for k in i..j {
-                    v -= self.l[(j, k)] * col[k];
-                }
+                let v: f64 = -(i..j).map(|k| self.l[(j, k)] * col[k]).sum::<f64>();
                 col[j] = v;
                 sum += v * v * self.inv_d[j];
             }
