@@ -35,12 +35,14 @@ pub fn allocations() -> usize {
 }
 
 /// Count the calling thread's allocations in [`allocations_here`] from now on.
+#[allow(dead_code)] // not every test binary that includes this module uses it
 pub fn watch_this_thread() {
     WATCHED.with(|w| w.set(true));
 }
 
 /// Allocations so far on watched threads (not those of, e.g., a thread pool starting up or
 /// winding down in the background).
+#[allow(dead_code)]
 pub fn allocations_here() -> usize {
     ON_THIS_THREAD.load(Ordering::SeqCst)
 }
