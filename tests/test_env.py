@@ -326,7 +326,7 @@ def test_rgb_render_and_video(tmp_path):
 def test_sb3_adapter_semantics():
     from uvms_gym.sb3 import UVMSVecEnv
 
-    env = UVMSVecEnv(num_envs=3, info_keys=["tip_error"], **SHORT)
+    env = UVMSVecEnv(num_envs=3, info_keys=["tip_error", "is_success"], **SHORT)
     env.seed(4)
     obs = env.reset()
     assert obs.shape == (3, 29)
@@ -344,6 +344,9 @@ def test_sb3_adapter_semantics():
             finished += 1
             np.testing.assert_array_equal(infos[i]["terminal_observation"], r_info["final_obs"][i])
             assert infos[i]["TimeLimit.truncated"] == bool(r_tr[i] and not r_te[i])
+            # An ending env reports its last step's info, not the next episode's first.
+            for key in ("tip_error", "is_success"):
+                assert infos[i][key] == r_info["final_info"][key][i]
         assert "tip_error" in infos[0]
     assert finished >= 3
 

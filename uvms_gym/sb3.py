@@ -4,7 +4,8 @@ SB3 does not accept a Gymnasium ``VectorEnv``; :class:`UVMSVecEnv` wraps the nat
 in SAME_STEP autoreset mode, so the observation returned for a finished environment is
 the first one of its next episode and the last one is in
 ``infos[i]["terminal_observation"]``; ``infos[i]["TimeLimit.truncated"]`` tells a time-out
-from a termination. It works under ``VecMonitor`` and ``VecNormalize``::
+from a termination, and the ``info_keys`` of an ending environment are those of its last
+step (``is_success`` among them, as SB3's ``EvalCallback`` expects). It works under ``VecMonitor`` and ``VecNormalize``::
 
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
@@ -97,8 +98,12 @@ class UVMSVecEnv(VecEnv):
                 infos[i][key] = value
         if dones.any():
             final = info["final_obs"]
+            final_info = info["final_info"]
             for i in np.flatnonzero(dones):
                 infos[i]["terminal_observation"] = final[i]
+                # The ending step's values, not those of the next episode's first one.
+                for key in self.info_keys:
+                    infos[i][key] = final_info[key][i]
         return obs.copy(), reward.astype(np.float32), dones.copy(), infos
 
     def close(self) -> None:
