@@ -96,5 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     from uvms_gym import paper
 
     paper.add_parser(sub)
+    from uvms_gym import compare, train
+
+    train.add_parser(sub)
+    compare.add_parser(sub)
     args = parser.parse_args(argv)
     return int(args.func(args))

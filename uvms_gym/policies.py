@@ -1,25 +1,46 @@
-"""The paper's controller as a policy, computed natively for every environment.
+"""Policies for ``UVMS-v0``: the paper's controller and its hand-designed variants as native
+baselines, and learned policies (shipped ones and those of ``uvms-gym train`` runs).
 
-``SMCPolicy(env).predict(obs)`` has Stable-Baselines3's signature, so it drops into any
-evaluation loop written for an SB3 model:
+Every policy has Stable-Baselines3's ``predict(observation, state=None, episode_start=None,
+deterministic=True)`` signature and an ``env_kwargs`` dict: the ``gym.make_vec`` keyword
+arguments of the environment it acts in (its action mode and, for the baselines, the
+controller's settings)::
 
-* with ``action_mode="residual"`` or ``"nullspace"`` the paper's controller (SMC +
-  redundancy resolution with the proposed index, at ``controller_dt`` = 2 ms inside each
-  control step) already drives the vehicle: the policy returns zero actions, i.e. the
-  paper's controller alone;
-* with ``action_mode="torque"`` (make the env with ``controller=True``) it returns the
-  controller's thrusts and torques as actions, computed natively at the control period and
-  held for it. At 20 ms the controller must run with gains scaled down for stability
-  (``SmcTuning::for_control_period``), so it tracks far worse than in the residual mode.
+    import gymnasium as gym
+    from uvms_gym import policies
+
+    policy = policies.load("ppo-nullspace")          # one of policies.SHIPPED
+    env = gym.make_vec("UVMS-v0", num_envs=64, **policy.env_kwargs)
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+
+* :class:`SMCPolicy` is the paper's controller as a policy: zero actions in the
+  ``residual`` and ``nullspace`` modes (the controller already drives the vehicle natively
+  at 2 ms), its own thrusts and torques in ``torque`` mode (``controller=True``).
+* :data:`BASELINES` names the native hand-designed controllers ``compare`` runs: the
+  paper's (``smc``, the proposed index), its horizontal-J_p1 variant, Han's index, inverse
+  kinematics only, and the torque-mode SMC. ``baseline(name).bind(env)`` gives the
+  predictor for an environment made with its ``env_kwargs``.
+* :class:`MLPPolicy` is a learned policy exported to numpy (``policy.npz`` + ``policy.json``):
+  the deterministic action of an SB3 MLP policy (PPO, A2C, SAC, TD3) with the training
+  run's ``VecNormalize`` observation statistics applied, so no PyTorch or SB3 is needed to
+  act. :func:`export` writes one from a trained model; :func:`load` reads a shipped name
+  or a run directory.
 """
 
 from __future__ import annotations
 
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uvms_gym import _core
+
+#: Folder of the shipped policies (inside the package).
+SHIPPED_DIR = Path(__file__).parent / "shipped"
 
 
 def find_batch(env: Any) -> _core.Batch:
@@ -64,3 +85,255 @@ class SMCPolicy:
         obs = np.asarray(observation)
         actions = self._out[0].copy() if obs.ndim == 1 else self._out.copy()
         return actions, state
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """A native hand-designed controller: ``env_kwargs`` select it in the environment,
+    ``bind(env)`` gives its predictor there."""
+
+    name: str
+    label: str
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def bind(self, env: Any) -> SMCPolicy:
+        return SMCPolicy(env)
+
+
+#: The native baselines: the paper's controller (SMC + redundancy resolution with the
+#: proposed index, residual mode with zero action) and its variants, tracked by the same
+#: SMC at 2 ms; ``smc-torque`` is the SMC held for each 20 ms torque-mode step.
+BASELINES: dict[str, Baseline] = {
+    b.name: b
+    for b in [
+        Baseline(
+            "smc",
+            "paper's controller (proposed index, Eq. 23)",
+            {"action_mode": "residual", "controller_index": "proposed"},
+        ),
+        Baseline(
+            "smc-horizontal",
+            "proposed index, horizontal J_p1",
+            {"action_mode": "residual", "controller_index": "proposed_h"},
+        ),
+        Baseline(
+            "smc-han",
+            "Han's index (Eq. 20)",
+            {"action_mode": "residual", "controller_index": "han"},
+        ),
+        Baseline(
+            "smc-ik",
+            "inverse kinematics only",
+            {"action_mode": "residual", "controller_index": "ik"},
+        ),
+        Baseline(
+            "smc-torque",
+            "the SMC held for each 20 ms step (torque mode)",
+            {"action_mode": "torque", "controller": True},
+        ),
+    ]
+}
+
+
+def baseline(name: str) -> Baseline:
+    try:
+        return BASELINES[name]
+    except KeyError:
+        raise ValueError(
+            f"baseline: unknown name {name!r}; expected one of {sorted(BASELINES)}"
+        ) from None
+
+
+_ACTIVATIONS = {
+    "tanh": np.tanh,
+    "relu": lambda x: np.maximum(x, 0.0),
+    "identity": lambda x: x,
+}
+
+
+class MLPPolicy:
+    """A learned policy exported to numpy: observation normalisation, an MLP, and the
+    deterministic action of its SB3 policy. Build it with :func:`load` or
+    :meth:`from_files`.
+
+    Attributes:
+        name: the policy's name (a shipped name or the run directory's).
+        folder: where it was read from.
+        env_kwargs: the ``gym.make_vec`` keyword arguments it was trained for.
+        metadata: everything ``policy.json`` holds (algorithm, training command, seeds,
+            steps, wall-clock, versions, evaluation results).
+    """
+
+    def __init__(
+        self,
+        arrays: dict[str, np.ndarray],
+        metadata: dict[str, Any],
+        name: str,
+        folder: Path | None = None,
+    ):
+        self.name = name
+        self.folder = folder
+        self.metadata = metadata
+        self.env_id: str = metadata.get("env_id", "UVMS-v0")
+        self.env_kwargs: dict[str, Any] = dict(metadata.get("env_kwargs", {}))
+        self._layers = []
+        k = 0
+        activations = metadata["activations"]
+        while f"w{k}" in arrays:
+            self._layers.append(
+                (arrays[f"w{k}"].astype(np.float64), arrays[f"b{k}"].astype(np.float64))
+            )
+            k += 1
+        if len(activations) != len(self._layers):
+            raise ValueError(
+                f"policy {name}: {len(self._layers)} layers but {len(activations)} activations"
+            )
+        self._acts = [_ACTIVATIONS[a] for a in activations]
+        self._norm = bool(metadata.get("normalize_obs", False))
+        if self._norm:
+            self._mean = arrays["obs_mean"].astype(np.float64)
+            self._std = np.sqrt(arrays["obs_var"].astype(np.float64) + metadata["obs_epsilon"])
+            self._clip = float(metadata["clip_obs"])
+        self.obs_dim = self._layers[0][0].shape[1]
+        self.action_dim = self._layers[-1][0].shape[0]
+
+    @classmethod
+    def from_files(cls, folder: str | Path, name: str | None = None) -> MLPPolicy:
+        """Read ``policy.npz`` and ``policy.json`` from ``folder``."""
+        folder = Path(folder)
+        npz, meta = folder / "policy.npz", folder / "policy.json"
+        for f in (npz, meta):
+            if not f.is_file():
+                raise FileNotFoundError(f"policy: {f} does not exist")
+        with np.load(npz) as data:
+            arrays = {k: data[k] for k in data.files}
+        metadata = json.loads(meta.read_text())
+        return cls(arrays, metadata, name or folder.name, folder)
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, np.float64)
+        if self._norm:
+            x = np.clip((x - self._mean) / self._std, -self._clip, self._clip)
+        return x
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """Actions (float32, in [-1, 1]) for raw observations of shape (obs_dim,) or
+        (N, obs_dim). Always deterministic (the exported policy has no noise)."""
+        obs = np.asarray(observation)
+        if obs.shape[-1] != self.obs_dim or obs.ndim not in (1, 2):
+            raise ValueError(
+                f"observation: expected shape ({self.obs_dim},) or (N, {self.obs_dim}), "
+                f"got {obs.shape}"
+            )
+        x = self.normalize(obs)
+        for (w, b), act in zip(self._layers, self._acts, strict=True):
+            x = act(x @ w.T + b)
+        return np.clip(x, -1.0, 1.0).astype(np.float32), state
+
+    def bind(self, env: Any) -> MLPPolicy:
+        return self
+
+
+def _sequential_ops(module: Any) -> list[tuple[str, Any]]:
+    """The (kind, layer) list of a torch ``nn.Sequential`` of Linear and activation layers."""
+    import torch.nn as nn
+
+    ops: list[tuple[str, Any]] = []
+    for layer in module.modules() if isinstance(module, nn.Sequential) else [module]:
+        if isinstance(layer, nn.Sequential):
+            continue
+        if isinstance(layer, nn.Linear):
+            ops.append(("linear", layer))
+        elif isinstance(layer, nn.Tanh):
+            ops.append(("tanh", None))
+        elif isinstance(layer, nn.ReLU):
+            ops.append(("relu", None))
+        elif isinstance(layer, nn.Identity | nn.Flatten):
+            continue
+        else:
+            raise TypeError(f"export: unsupported layer {type(layer).__name__}")
+    return ops
+
+
+def _actor_ops(model: Any) -> list[tuple[str, Any]]:
+    """The deterministic actor of an SB3 model as Linear/activation ops."""
+    from stable_baselines3 import SAC, TD3
+
+    policy = model.policy
+    if isinstance(model, SAC):
+        # a = tanh(μ(latent_π)): SB3 squashes and the action space is [-1, 1].
+        ops = _sequential_ops(policy.actor.latent_pi) + [("linear", policy.actor.mu)]
+        return ops + [("tanh", None)]
+    if isinstance(model, TD3):
+        return _sequential_ops(policy.actor.mu)
+    # PPO / A2C: the mean of the Gaussian, clipped to the action space by predict().
+    return _sequential_ops(policy.mlp_extractor.policy_net) + [("linear", policy.action_net)]
+
+
+def export(
+    model: Any,
+    folder: str | Path,
+    vecnormalize: Any | None = None,
+    metadata: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``policy.npz`` and ``policy.json`` for an SB3 ``model`` (PPO, A2C, SAC, TD3 with
+    an MLP policy) and its ``VecNormalize`` (or ``None``) into ``folder``; ``metadata`` is
+    stored too (it should hold ``env_id`` and ``env_kwargs``)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    ops = _actor_ops(model)
+    arrays: dict[str, np.ndarray] = {}
+    activations: list[str] = []
+    k = 0
+    for i, (kind, layer) in enumerate(ops):
+        if kind != "linear":
+            continue
+        arrays[f"w{k}"] = layer.weight.detach().cpu().numpy().astype(np.float32)
+        arrays[f"b{k}"] = layer.bias.detach().cpu().numpy().astype(np.float32)
+        nxt = ops[i + 1][0] if i + 1 < len(ops) else "identity"
+        activations.append(nxt if nxt != "linear" else "identity")
+        k += 1
+    meta = dict(metadata or {})
+    meta["algo"] = type(model).__name__.lower()
+    meta["activations"] = activations
+    norm = vecnormalize is not None and getattr(vecnormalize, "norm_obs", False)
+    meta["normalize_obs"] = bool(norm)
+    if norm:
+        arrays["obs_mean"] = vecnormalize.obs_rms.mean.astype(np.float64)
+        arrays["obs_var"] = vecnormalize.obs_rms.var.astype(np.float64)
+        meta["obs_epsilon"] = float(vecnormalize.epsilon)
+        meta["clip_obs"] = float(vecnormalize.clip_obs)
+    np.savez_compressed(folder / "policy.npz", **arrays)
+    (folder / "policy.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    return folder
+
+
+def shipped_names() -> list[str]:
+    """Names of the policies shipped in the package (folders of ``SHIPPED_DIR``)."""
+    if not SHIPPED_DIR.is_dir():
+        return []
+    return sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "policy.npz").is_file())
+
+
+#: The shipped policies' names.
+SHIPPED: list[str] = shipped_names()
+
+
+def load(name: str | Path) -> MLPPolicy:
+    """A shipped policy by name (one of :data:`SHIPPED`), or the exported policy of a
+    ``uvms-gym train`` run directory (or any folder with ``policy.npz``/``policy.json``)."""
+    if isinstance(name, str) and name in SHIPPED:
+        return MLPPolicy.from_files(SHIPPED_DIR / name, name)
+    path = Path(name)
+    if (path / "policy.npz").is_file():
+        return MLPPolicy.from_files(path, path.name)
+    raise ValueError(
+        f"policy: {str(name)!r} is neither a shipped policy ({', '.join(SHIPPED) or 'none'}) "
+        "nor a folder with policy.npz and policy.json"
+    )

@@ -5,7 +5,8 @@ in SAME_STEP autoreset mode, so the observation returned for a finished environm
 the first one of its next episode and the last one is in
 ``infos[i]["terminal_observation"]``; ``infos[i]["TimeLimit.truncated"]`` tells a time-out
 from a termination, and the ``info_keys`` of an ending environment are those of its last
-step (``is_success`` among them, as SB3's ``EvalCallback`` expects). It works under ``VecMonitor`` and ``VecNormalize``::
+step (``is_success`` among them, as SB3's ``EvalCallback`` expects). It works under
+``VecMonitor`` and ``VecNormalize``::
 
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor

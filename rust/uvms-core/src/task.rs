@@ -148,7 +148,7 @@ impl Default for TaskConfig {
             residual_scale: 0.2,
             nullspace_scale: 0.5,
             w_track: 1.0,
-            w_energy: 1.0,
+            w_energy: 0.25,
             w_att: 0.25,
             w_jl: 0.25,
             w_rm: 0.0,

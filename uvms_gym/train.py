@@ -1,0 +1,400 @@
+"""``uvms-gym train``: Stable-Baselines3 on the native batch, with hyperparameters in
+rl-zoo3's YAML format, TensorBoard logs, evaluation on held-out seeds, checkpoints with
+their ``VecNormalize`` statistics, resume, and a run folder that records how it was made.
+
+    uvms-gym train --algo ppo --mode nullspace --seed 0 --timesteps 2e6
+    uvms-gym train --resume runs/ppo-nullspace-s0 --timesteps 3e6
+
+Hyperparameters come from ``uvms_gym/hyperparams/{algo}-{mode}.yml`` (shipped, keyed by env
+id as rl-zoo3's files are; ``--conf-file`` for another), overridden by ``--hyperparams
+key=value ...``; env keyword arguments from the file's ``env_kwargs`` and ``--env-kwargs
+key=value ...``. The same files drive rl-zoo3 itself::
+
+    python -m rl_zoo3.train --algo ppo --env UVMS-v0 --gym-packages uvms_gym \\
+        --conf-file uvms_gym/hyperparams/ppo-torque.yml
+
+The run folder (``--run-dir``, default ``runs/{algo}-{mode}-s{seed}``) holds:
+``command.txt`` (the exact command), ``args.yml``, ``config.yml`` (the resolved
+hyperparameters and env kwargs), ``meta.json`` (package, SB3, PyTorch and numpy versions,
+the git commit, seeds, timesteps, wall-clock), ``eval.csv`` (the held-out evaluations, also in
+TensorBoard under ``tb/``), ``checkpoints/`` (model and VecNormalize every
+``--checkpoint-freq`` steps), the final ``model.zip`` and ``vecnormalize.pkl``, and the
+exported numpy policy ``policy.npz``/``policy.json`` that ``uvms_gym.policies.load`` and
+``uvms-gym compare`` read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import csv
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
+ALGOS = ("ppo", "a2c", "sac", "td3")
+MODES = ("torque", "residual", "nullspace")
+#: Seeds of the held-out evaluation episodes: episode k of an evaluation has seed
+#: EVAL_SEED + k. Training episodes are seeded from the run's seed (env i of the batch with
+#: seed · 10⁶ + i, then its own stream); compare uses its own range (COMPARE_SEED).
+EVAL_SEED = 2**40
+COMPARE_SEED = 2**41
+
+
+def parse_value(text: str) -> Any:
+    """A Python literal (number, bool, list, dict, None, quoted string) or the text itself."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def parse_pairs(items: list[str] | None, what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"{what}: expected key=value, got {item!r}")
+        out[key] = parse_value(value)
+    return out
+
+
+def hyperparams_file(algo: str, mode: str) -> Path:
+    return HYPERPARAMS_DIR / f"{algo}-{mode}.yml"
+
+
+def load_hyperparams(conf: Path, env_id: str) -> dict[str, Any]:
+    """The entry for ``env_id`` of an rl-zoo3-format YAML file (``default`` if absent)."""
+    import yaml
+
+    if not conf.is_file():
+        raise SystemExit(f"--conf-file: {conf} does not exist")
+    data = yaml.safe_load(conf.read_text()) or {}
+    if env_id in data:
+        return dict(data[env_id])
+    if "default" in data:
+        return dict(data["default"])
+    raise SystemExit(f"{conf}: no entry for {env_id!r} (keys: {sorted(data)})")
+
+
+def _schedule(value: Any) -> Any:
+    """rl-zoo3's ``lin_<v>``: linear decay from v to 0 over training."""
+    if isinstance(value, str) and value.startswith("lin_"):
+        start = float(value[4:])
+        return lambda progress: progress * start
+    return value
+
+
+def sb3_kwargs(hp: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(algorithm kwargs, run settings) from an rl-zoo3 hyperparameter entry."""
+    import torch.nn as nn
+
+    hp = dict(hp)
+    run = {
+        "n_envs": int(hp.pop("n_envs", 1)),
+        "n_timesteps": float(hp.pop("n_timesteps", 1e6)),
+        "normalize": hp.pop("normalize", False),
+        "env_kwargs": dict(hp.pop("env_kwargs", {}) or {}),
+    }
+    for key in ("frame_stack", "env_wrapper", "callback", "vec_env_wrapper"):
+        if key in hp:
+            raise SystemExit(f"hyperparameters: `{key}` is not supported by uvms-gym train")
+    if isinstance(hp.get("policy_kwargs"), str):
+        hp["policy_kwargs"] = eval(hp["policy_kwargs"], {"dict": dict, "nn": nn})  # noqa: S307
+    for key in ("learning_rate", "clip_range", "clip_range_vf"):
+        if key in hp:
+            hp[key] = _schedule(hp[key])
+    return hp, run
+
+
+def normalize_kwargs(normalize: Any, gamma: float) -> dict[str, Any] | None:
+    """VecNormalize kwargs from rl-zoo3's ``normalize`` (bool, dict or its string form)."""
+    if normalize is False or normalize is None:
+        return None
+    if isinstance(normalize, str):
+        normalize = ast.literal_eval(normalize) if normalize.startswith("{") else True
+    kw = dict(normalize) if isinstance(normalize, dict) else {}
+    kw.setdefault("gamma", gamma)
+    return kw
+
+
+def make_env(
+    env_id: str,
+    n_envs: int,
+    env_kwargs: dict[str, Any],
+    seed: int,
+    threads: int,
+    norm: dict[str, Any] | None,
+    info_keys: tuple[str, ...] = ("is_success",),
+):
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from uvms_gym.registration import ENVS
+    from uvms_gym.sb3 import UVMSVecEnv
+
+    if env_id not in ENVS:
+        raise SystemExit(f"--env: expected one of {sorted(ENVS)}, got {env_id!r}")
+    kwargs = {**ENVS[env_id], **env_kwargs}
+    env = UVMSVecEnv(n_envs, num_threads=threads, info_keys=info_keys, **kwargs)
+    env.seed(seed * 1_000_000)
+    env = VecMonitor(env, info_keywords=info_keys)
+    if norm is not None:
+        env = VecNormalize(env, **norm)
+    return env
+
+
+class _Sb3Policy:
+    """An SB3 model with its (current) VecNormalize statistics as a policy."""
+
+    def __init__(self, model: Any, vecnorm: Any | None):
+        self.model, self.vecnorm = model, vecnorm
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        x = self.vecnorm.normalize_obs(obs) if self.vecnorm is not None else obs
+        action, _ = self.model.predict(x, deterministic=True)
+        return action, state
+
+
+def git_commit() -> dict[str, Any]:
+    """The commit (and whether the tree was dirty) of the uvms-gym source, if it is a git
+    checkout."""
+    src = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(src), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout.strip()
+        return {"commit": head, "dirty": bool(dirty)}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    import uvms_gym
+
+    return {
+        "uvms_gym": uvms_gym.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def _latest_checkpoint(run_dir: Path) -> tuple[Path, Path | None, int] | None:
+    best = None
+    for f in (run_dir / "checkpoints").glob("model_*_steps.zip"):
+        steps = int(f.stem.split("_")[1])
+        if best is None or steps > best[2]:
+            vn = run_dir / "checkpoints" / f"model_vecnormalize_{steps}_steps.pkl"
+            best = (f, vn if vn.is_file() else None, steps)
+    return best
+
+
+def train(args: argparse.Namespace) -> Path:
+    import stable_baselines3 as sb3
+    import torch
+    import yaml
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from uvms_gym.evaluation import run_episodes, summarize
+
+    resume = Path(args.resume) if args.resume else None
+    if resume is not None:
+        saved = yaml.safe_load((resume / "args.yml").read_text())
+        for key in ("algo", "env", "mode", "seed", "conf_file", "env_kwargs", "hyperparams"):
+            setattr(args, key, saved[key])
+        args.run_dir = str(resume)
+    algo, mode, env_id = args.algo, args.mode, args.env
+    conf = Path(args.conf_file) if args.conf_file else hyperparams_file(algo, mode)
+    hp = load_hyperparams(conf, env_id)
+    hp.update(parse_pairs(args.hyperparams, "--hyperparams"))
+    algo_kwargs, run = sb3_kwargs(hp)
+    env_kwargs = {**run["env_kwargs"], **parse_pairs(args.env_kwargs, "--env-kwargs")}
+    env_kwargs.setdefault("action_mode", mode)
+    if env_kwargs["action_mode"] != mode:
+        raise SystemExit(f"--mode {mode} but env_kwargs action_mode {env_kwargs['action_mode']!r}")
+    timesteps = int(float(args.timesteps)) if args.timesteps else int(run["n_timesteps"])
+    run_dir = Path(args.run_dir or f"runs/{algo}-{mode}-s{args.seed}")
+    if run_dir.exists() and resume is None and any(run_dir.iterdir()) and not args.force:
+        raise SystemExit(f"--run-dir: {run_dir} exists; pass --resume {run_dir} or --force")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(max(1, args.torch_threads))
+    algo_cls = {"ppo": sb3.PPO, "a2c": sb3.A2C, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
+    gamma = float(algo_kwargs.get("gamma", 0.99))
+    norm = normalize_kwargs(run["normalize"], gamma)
+    env = make_env(env_id, run["n_envs"], env_kwargs, args.seed, args.threads, norm)
+
+    started = time.time()
+    meta_path = run_dir / "meta.json"
+    meta = json.loads(meta_path.read_text()) if resume and meta_path.exists() else {}
+    if resume is None:
+        args_record = {k: v for k, v in vars(args).items() if k != "func"}
+        (run_dir / "args.yml").write_text(yaml.safe_dump(args_record, sort_keys=True))
+        config = {
+            "env_id": env_id,
+            "algo": algo,
+            "hyperparams_file": str(conf),
+            "hyperparams": hp,
+            "env_kwargs": env_kwargs,
+        }
+        (run_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=True))
+        meta = {
+            "env_id": env_id,
+            "algo": algo,
+            "seed": args.seed,
+            "env_kwargs": env_kwargs,
+            "versions": versions(),
+            "source": git_commit(),
+            "commands": [],
+            "wall_clock_seconds": 0.0,
+            "eval_seed": EVAL_SEED,
+            "eval_episodes": args.eval_episodes,
+            "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+        }
+    command = shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])
+    with open(run_dir / "command.txt", "a") as f:
+        f.write(command + "\n")
+    meta["commands"].append(command)
+
+    if resume is not None:
+        found = _latest_checkpoint(run_dir)
+        if found is None:
+            raise SystemExit(f"--resume: no checkpoint in {run_dir / 'checkpoints'}")
+        model_path, vn_path, _ = found
+        if vn_path is not None:
+            env = VecNormalize.load(str(vn_path), env.venv)
+        model = algo_cls.load(model_path, env=env, device=args.device)
+    else:
+        model = algo_cls(
+            hp.get("policy", "MlpPolicy"),
+            env,
+            seed=args.seed,
+            device=args.device,
+            tensorboard_log=str(run_dir / "tb"),
+            verbose=0,
+            **{k: v for k, v in algo_kwargs.items() if k != "policy"},
+        )
+    vecnorm = model.get_vec_normalize_env()
+    eval_seeds = [EVAL_SEED + k for k in range(args.eval_episodes)]
+    eval_csv = run_dir / "eval.csv"
+
+    class HeldOutEval(BaseCallback):
+        """Every ``eval_freq`` steps: the held-out episodes (same seeds every time) with the
+        deterministic policy, logged to TensorBoard and ``eval.csv``."""
+
+        def __init__(self, every: int):
+            super().__init__()
+            self.every = every
+            self.next = model.num_timesteps + every
+
+        def evaluate(self) -> dict[str, float]:
+            episodes, _ = run_episodes(
+                _Sb3Policy(self.model, vecnorm), eval_seeds, env_kwargs, num_threads=args.threads
+            )
+            s = summarize(episodes)
+            row = {
+                "timesteps": self.model.num_timesteps,
+                "wall_clock": meta["wall_clock_seconds"] + time.time() - started,
+                **s,
+            }
+            new = not eval_csv.exists()
+            with open(eval_csv, "a", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(row))
+                if new:
+                    w.writeheader()
+                w.writerow(row)
+            for key in ("return", "tip_rms", "energy", "terminated", "success_rate"):
+                self.logger.record(f"eval/{key}", s[key])
+            self.logger.dump(self.model.num_timesteps)
+            return s
+
+        def _on_step(self) -> bool:
+            if self.every > 0 and self.num_timesteps >= self.next:
+                self.next += self.every
+                self.evaluate()
+            return True
+
+    evaluator = HeldOutEval(int(float(args.eval_freq)))
+    ckpt = CheckpointCallback(
+        save_freq=max(int(float(args.checkpoint_freq)) // run["n_envs"], 1),
+        save_path=str(run_dir / "checkpoints"),
+        name_prefix="model",
+        save_vecnormalize=True,
+    )
+    remaining = timesteps - model.num_timesteps
+    if remaining > 0:
+        model.learn(
+            remaining,
+            callback=CallbackList([evaluator, ckpt]),
+            progress_bar=not args.no_progress,
+            reset_num_timesteps=resume is None,
+            tb_log_name="run",
+        )
+    final = evaluator.evaluate()
+    model.save(run_dir / "model.zip")
+    if vecnorm is not None:
+        vecnorm.save(str(run_dir / "vecnormalize.pkl"))
+    meta["wall_clock_seconds"] += time.time() - started
+    meta["timesteps"] = int(model.num_timesteps)
+    meta["final_eval"] = final
+    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    from uvms_gym import policies
+
+    policies.export(model, run_dir, vecnorm, metadata={**meta, "training_run": run_dir.name})
+    env.close()
+    print(
+        f"{run_dir}: {meta['timesteps']} steps in {meta['wall_clock_seconds']:.0f} s; held-out "
+        f"evaluation ({len(eval_seeds)} episodes): return {final['return']:.1f}, tip RMS "
+        f"{1000 * final['tip_rms']:.2f} mm, energy {final['energy']:.0f} J, terminated "
+        f"{final['terminated']}, success {final['success_rate']:.2f}"
+    )
+    return run_dir
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("train", help="train an SB3 agent on the native batch")
+    p.add_argument("--algo", choices=ALGOS, default="ppo")
+    p.add_argument("--env", default="UVMS-v0", help="UVMS-v0 or UVMS6DOF-v0")
+    p.add_argument("--mode", choices=MODES, default="torque", help="action mode")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timesteps", help="total env steps (default: the file's n_timesteps)")
+    p.add_argument("--run-dir", help="default runs/{algo}-{mode}-s{seed}")
+    p.add_argument("--conf-file", help="rl-zoo3-format YAML (default: the shipped one)")
+    p.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE")
+    p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE")
+    p.add_argument("--eval-freq", default="5e5", help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=64)
+    p.add_argument("--checkpoint-freq", default="1e6", help="env steps between checkpoints")
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its checkpoint")
+    p.add_argument("--force", action="store_true", help="reuse an existing --run-dir")
+    p.add_argument("--threads", type=int, default=1, help="native threads (0 = all)")
+    p.add_argument("--torch-threads", type=int, default=1)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=lambda a: 0 if train(a) else 1)
