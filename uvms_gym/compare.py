@@ -141,7 +141,17 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
     names = [n.strip() for n in args.policies.split(",") if n.strip()]
     if args.reference not in names:
         names.insert(0, args.reference)
-    specs = {n: resolve(n) for n in names}
+    # Policies are named by their short names (a run folder by its own name) unless two
+    # share one.
+    resolved = [(n, resolve(n)) for n in names]
+    short = [getattr(spec, "name", n) for n, spec in resolved]
+    specs = {
+        (s if short.count(s) == 1 else n): spec
+        for (n, spec), s in zip(resolved, short, strict=True)
+    }
+    ref_name = getattr(resolve(args.reference), "name", args.reference)
+    if short.count(ref_name) == 1:
+        args.reference = ref_name
     seeds = [args.seed + k for k in range(args.episodes)]
     task = dict(policies_env_task(args))
     results: dict[str, list[Episode]] = {}

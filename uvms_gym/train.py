@@ -14,9 +14,10 @@ key=value ...``. The same files drive rl-zoo3 itself::
         --conf-file uvms_gym/hyperparams/ppo-torque.yml
 
 The run folder (``--run-dir``, default ``runs/{algo}-{mode}-s{seed}``) holds:
-``command.txt`` (the exact command), ``args.yml``, ``config.yml`` (the resolved
-hyperparameters and env kwargs), ``meta.json`` (package, SB3, PyTorch and numpy versions,
-the git commit, seeds, timesteps, wall-clock), ``eval.csv`` (the held-out evaluations, also in
+``command.txt`` (the command of every session of the run, with every option spelled out),
+``args.yml``, ``config.yml`` (the resolved hyperparameters and env kwargs), ``meta.json``
+(each command with the package, SB3, PyTorch and numpy versions and the git commit it ran
+with; seeds, timesteps, wall-clock), ``eval.csv`` (the held-out evaluations, also in
 TensorBoard under ``tb/``), ``checkpoints/`` (model and VecNormalize every
 ``--checkpoint-freq`` steps), the final ``model.zip`` and ``vecnormalize.pkl``, and the
 exported numpy policy ``policy.npz``/``policy.json`` that ``uvms_gym.policies.load`` and
@@ -205,6 +206,23 @@ def versions() -> dict[str, str]:
     }
 
 
+def canonical_command(args: argparse.Namespace) -> str:
+    """The ``uvms-gym train`` command line that reproduces ``args`` (every option that was
+    given a value), whatever way train() was called."""
+    parts = ["uvms-gym", "train"]
+    for key, value in vars(args).items():
+        if key in ("func", "command") or value is None or value is False:
+            continue
+        flag = "--" + key.replace("_", "-")
+        if value is True:
+            parts.append(flag)
+        elif isinstance(value, list):
+            parts += [flag, *map(str, value)]
+        else:
+            parts += [flag, str(value)]
+    return shlex.join(parts)
+
+
 def _latest_checkpoint(run_dir: Path) -> tuple[Path, Path | None, int] | None:
     best = None
     for f in (run_dir / "checkpoints").glob("model_*_steps.zip"):
@@ -225,11 +243,18 @@ def train(args: argparse.Namespace) -> Path:
     from uvms_gym.evaluation import run_episodes, summarize
 
     resume = Path(args.resume) if args.resume else None
+    saved: dict[str, Any] = {}
     if resume is not None:
+        if not (resume / "args.yml").is_file():
+            raise SystemExit(f"--resume: {resume} is not a uvms-gym train run (no args.yml)")
         saved = yaml.safe_load((resume / "args.yml").read_text())
         for key in ("algo", "env", "mode", "seed", "conf_file", "env_kwargs", "hyperparams"):
             setattr(args, key, saved[key])
         args.run_dir = str(resume)
+    # Options left unset take the resumed run's value, else their default.
+    for key, default in OPTION_DEFAULTS.items():
+        if getattr(args, key) is None:
+            setattr(args, key, saved.get(key, default))
     algo, mode, env_id = args.algo, args.mode, args.env
     conf = Path(args.conf_file) if args.conf_file else hyperparams_file(algo, mode)
     hp = load_hyperparams(conf, env_id)
@@ -269,18 +294,23 @@ def train(args: argparse.Namespace) -> Path:
             "algo": algo,
             "seed": args.seed,
             "env_kwargs": env_kwargs,
-            "versions": versions(),
-            "source": git_commit(),
             "commands": [],
             "wall_clock_seconds": 0.0,
             "eval_seed": EVAL_SEED,
             "eval_episodes": args.eval_episodes,
             "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
         }
-    command = shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])
+    command = canonical_command(args)
     with open(run_dir / "command.txt", "a") as f:
         f.write(command + "\n")
-    meta["commands"].append(command)
+    meta["commands"].append(
+        {
+            "command": command,
+            "argv": sys.argv,
+            "source": git_commit(),
+            "versions": versions(),
+        }
+    )
 
     if resume is not None:
         found = _latest_checkpoint(run_dir)
@@ -335,7 +365,8 @@ def train(args: argparse.Namespace) -> Path:
             return s
 
         def _on_step(self) -> bool:
-            if self.every > 0 and self.num_timesteps >= self.next:
+            # The last one is the final evaluation, after the last update.
+            if self.every > 0 and self.next <= self.num_timesteps < timesteps:
                 self.next += self.every
                 self.evaluate()
             return True
@@ -377,6 +408,17 @@ def train(args: argparse.Namespace) -> Path:
     return run_dir
 
 
+#: Options whose value a resumed run keeps unless given again.
+OPTION_DEFAULTS: dict[str, Any] = {
+    "eval_freq": "5e5",
+    "eval_episodes": 64,
+    "checkpoint_freq": "1e6",
+    "threads": 1,
+    "torch_threads": 1,
+    "device": "cpu",
+}
+
+
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("train", help="train an SB3 agent on the native batch")
     p.add_argument("--algo", choices=ALGOS, default="ppo")
@@ -388,13 +430,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--conf-file", help="rl-zoo3-format YAML (default: the shipped one)")
     p.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE")
     p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE")
-    p.add_argument("--eval-freq", default="5e5", help="env steps between evaluations")
-    p.add_argument("--eval-episodes", type=int, default=64)
-    p.add_argument("--checkpoint-freq", default="1e6", help="env steps between checkpoints")
+    p.add_argument("--eval-freq", help="env steps between evaluations (5e5)")
+    p.add_argument("--eval-episodes", type=int, help="held-out episodes per evaluation (64)")
+    p.add_argument("--checkpoint-freq", help="env steps between checkpoints (1e6)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its checkpoint")
     p.add_argument("--force", action="store_true", help="reuse an existing --run-dir")
-    p.add_argument("--threads", type=int, default=1, help="native threads (0 = all)")
-    p.add_argument("--torch-threads", type=int, default=1)
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, help="native threads (1; 0 = all cores)")
+    p.add_argument("--torch-threads", type=int, help="PyTorch threads (1)")
+    p.add_argument("--device", help="PyTorch device (cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=lambda a: 0 if train(a) else 1)
