@@ -39,6 +39,26 @@ from uvms_gym import policies
 from uvms_gym.evaluation import Episode, run_episodes, summarize
 from uvms_gym.train import COMPARE_SEED
 
+#: Task settings that shape only the reward (and the success test): a policy trained with
+#: other values is still compared under the common ones, so that returns are comparable.
+REWARD_KEYS = frozenset(
+    {
+        "w_track",
+        "w_energy",
+        "w_att",
+        "w_jl",
+        "w_rm",
+        "track_scale",
+        "power_scale",
+        "attitude_scale",
+        "jl_buffer",
+        "rm_scale",
+        "orientation_scale",
+        "success_position",
+        "success_orientation",
+    }
+)
+
 #: Bootstrap resamples and the seed of their generator.
 RESAMPLES = 10_000
 BOOTSTRAP_SEED = 12345
@@ -160,8 +180,12 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
         int(round(task.get("episode_seconds", 10.0) / task.get("control_dt", 0.02))) for _ in names
     )
     bar = _progress(total, not args.no_progress)
+    acting = {
+        name: {k: v for k, v in spec.env_kwargs.items() if k not in REWARD_KEYS}
+        for name, spec in specs.items()
+    }
     for name, spec in specs.items():
-        kwargs = {**task, **spec.env_kwargs}
+        kwargs = {**task, **acting[name]}
         eps, trace = run_episodes(
             spec,
             seeds,
@@ -190,7 +214,7 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
         spec = specs[name]
         entry = {
             "label": label_of(spec),
-            "env_kwargs": {**task, **spec.env_kwargs},
+            "env_kwargs": {**task, **acting[name]},
             "summary": summarize(eps),
             "termination_reasons": _count([e.reason for e in eps if e.terminated]),
             "episodes": [e.as_dict() for e in eps],

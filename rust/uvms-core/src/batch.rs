@@ -79,6 +79,8 @@ struct Worker {
     thrust: Vec<f64>,
     tau_v: Vec<f64>,
     qdot0: Vec<f64>,
+    /// The environment's action of the step before (clipped), for the null-space hold.
+    last_action: Vec<f64>,
 }
 
 impl Worker {
@@ -91,6 +93,7 @@ impl Worker {
             thrust: vec![0.0; model.thrusters.len()],
             tau_v: vec![0.0; model.nfree_vehicle()],
             qdot0: vec![0.0; model.njoints()],
+            last_action: vec![0.0; model.ndof().max(model.thrusters.len() + model.njoints())],
         }
     }
 }
@@ -1003,6 +1006,8 @@ fn step_env(
         return;
     }
     load(w, &env.slots);
+    let na = env.slots.prev_action.len();
+    w.last_action[..na].copy_from_slice(env.slots.prev_action);
     for (p, a) in env.slots.prev_action.iter_mut().zip(act) {
         *p = (*a as f64).clamp(-1.0, 1.0);
     }
@@ -1143,12 +1148,6 @@ fn controlled_step(
     let cfg = sh.cfg;
     let nf = model.nfree_vehicle();
     let k = model.thrusters.len();
-    if cfg.action_mode == ActionMode::Nullspace {
-        for (g, a) in w.tau.iter_mut().zip(act) {
-            *g = (*a as f64).clamp(-1.0, 1.0) * cfg.nullspace_scale;
-        }
-        cl.set_gamma(&w.tau);
-    }
     let e0 = *cl.energy();
     let mut ok = true;
     if cfg.action_mode == ActionMode::Residual {
@@ -1156,7 +1155,18 @@ fn controlled_step(
         let Worker { thrust, tau, .. } = w;
         scale_action(model, act, thrust, &mut tau[nf..]);
     }
-    for _ in 0..cfg.inner_steps() {
+    let inner = cfg.inner_steps();
+    for period in 0..inner {
+        if cfg.action_mode == ActionMode::Nullspace {
+            // γ_ext by a first-order hold: from the last step's action to this one's over
+            // the step, so that ζ_d has no jumps for the SMC to chase.
+            let f = (period + 1) as f64 / inner as f64;
+            for ((g, a), a0) in w.tau.iter_mut().zip(act).zip(&w.last_action) {
+                let a = (*a as f64).clamp(-1.0, 1.0);
+                *g = (a0 + (a - a0) * f) * cfg.nullspace_scale;
+            }
+            cl.set_gamma(&w.tau);
+        }
         if cl.control(sh.base, &w.state).is_err() {
             ok = false;
             break;

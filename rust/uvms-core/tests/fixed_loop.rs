@@ -257,3 +257,51 @@ fn compile_picks_the_fixed_loop_for_the_presets_and_falls_back_otherwise() {
     let c = fixed::compile(cl, &nominal);
     assert!(format!("{c:?}").starts_with("ClosedLoop"));
 }
+
+#[test]
+fn fixed_and_general_loops_run_the_same_whole_episode() {
+    // The paper's task (3 m, 2 m, +20° in 6 s, then hold) with the unknown 10 kg object,
+    // 10 s, each loop driving its own plant: no drift apart over a whole episode.
+    let model = Model::preset("paper-planar").unwrap();
+    let nominal = model.with_payload(0.0, 0.0).unwrap();
+    let plant = model.with_payload(10.0, 0.002).unwrap();
+    let mut state = State::zeros(&model);
+    for (q, v) in state.q.iter_mut().zip([0.35, 1.2, -1.0]) {
+        *q = v;
+    }
+    let mut data = Data::new(&model);
+    let rot = state.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(&model, &mut data, &state.position, &rot, state.q.as_slice());
+    let start = kinematics::end_effector(&model, &data);
+    let line = TipTrajectory::line_by(
+        start,
+        Vector3::new(3.0, 0.0, 2.0),
+        Vector3::new(0.0, 20f64.to_radians(), 0.0),
+        0.0,
+        6.0,
+        TimeScaling::Cubic,
+    )
+    .unwrap();
+    let mut fast = fixed::compile(general(&model, false), &nominal);
+    let mut slow = general(&model, false);
+    let (mut sf, mut ss) = (state.clone(), state.clone());
+    fast.reset(&nominal, &sf, &line, 0.0).unwrap();
+    Controller::reset(&mut slow, &nominal, &ss, &line, 0.0).unwrap();
+    for _ in 0..5000 {
+        fast.control(&nominal, &sf).unwrap();
+        Controller::control(&mut slow, &nominal, &ss).unwrap();
+        fast.advance(&plant, &nominal, &mut sf, &line).unwrap();
+        Controller::advance(&mut slow, &plant, &nominal, &mut ss, &line).unwrap();
+    }
+    assert!(
+        (&sf.q - &ss.q).norm() < 1e-12,
+        "joints apart by {}",
+        (&sf.q - &ss.q).norm()
+    );
+    assert!((sf.position - ss.position).norm() < 1e-12);
+    let (ef, es) = (
+        fast.energy().total_energy(),
+        Controller::energy(&slow).total_energy(),
+    );
+    assert!((ef - es).abs() < 1e-9 * es, "energy {ef} vs {es}");
+}
