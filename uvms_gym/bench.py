@@ -36,13 +36,14 @@ def _rate(step, n: int, seconds: float) -> float:
 
 
 class _UVMSCase:
-    """UVMS-v0 with N envs on ``threads`` threads: a window through the Python API and one
-    of the same batch stepped from Rust alone."""
+    """UVMS-v0 (or UVMS6DOF-v0) with N envs on ``threads`` threads in an action mode: a
+    window through the Python API and one of the same batch stepped from Rust alone."""
 
-    def __init__(self, n: int, threads: int, **task):
-        self.key = ("UVMS-v0", n, threads)
+    def __init__(self, n: int, threads: int, mode: str = "torque", model: str = "paper-planar"):
+        env_id = "UVMS-v0" if model == "paper-planar" else "UVMS6DOF-v0"
+        self.key = (env_id, n, threads, mode)
         self.n = n
-        self.env = UVMSVectorEnv(n, num_threads=threads, **task)
+        self.env = UVMSVectorEnv(n, model=model, num_threads=threads, action_mode=mode)
         self.env.reset(seed=0)
         self.action = np.zeros((n, self.env.single_action_space.shape[0]), np.float32)
 
@@ -59,7 +60,7 @@ class _MujocoCase:
     """A Gymnasium MuJoCo env, ``gym.make_vec`` sync with N envs."""
 
     def __init__(self, env_id: str, n: int):
-        self.key = (env_id, n, 1)
+        self.key = (env_id, n, 1, "")
         self.n = n
         self.env = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync")
         self.env.reset(seed=0)
@@ -87,7 +88,15 @@ def measure_all(cases: list, seconds: float, repeat: int) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     sizes = [int(s) for s in args.sizes.split(",")]
-    cases: list = [_UVMSCase(n, t) for n in sizes for t in (1, 2)]
+    mode_sizes = [int(s) for s in args.mode_sizes.split(",")] if args.mode_sizes else []
+    cases: list = [_UVMSCase(n, t) for n in sorted(set(sizes) | set(mode_sizes)) for t in (1, 2)]
+    # The controller modes, beside torque mode in the same rounds.
+    for n in mode_sizes:
+        for t in (1, 2):
+            cases += [_UVMSCase(n, t, mode) for mode in ("residual", "nullspace")]
+    if args.six_dof:
+        for t in (1, 2):
+            cases += [_UVMSCase(1024, t, m, "paper-6dof") for m in ("torque", "residual")]
     for env_id in ("Reacher-v5", "Hopper-v5"):
         for n in (1, 64):
             try:
@@ -99,12 +108,15 @@ def run(args: argparse.Namespace) -> int:
     for c in cases:
         c.close()
     rows = []
+    modes: dict = {}
     baselines = {}
-    for (name, n, threads), (python, rust) in best.items():
-        if name == "UVMS-v0":
-            rows.append((n, threads, python, rust))
-            label = f"UVMS-v0 N={n:5d} threads={threads}"
+    for (name, n, threads, mode), (python, rust) in best.items():
+        if name.startswith("UVMS"):
+            modes[(name, n, threads, mode)] = (python, rust)
+            label = f"{name} {mode:9s} N={n:5d} threads={threads}"
             print(f"{label}: {python:10.0f} steps/s (Rust alone {rust:10.0f})")
+            if name == "UVMS-v0" and mode == "torque" and n in sizes:
+                rows.append((n, threads, python, rust))
         else:
             baselines[(name, n)] = python
             print(f"{name} N={n:3d} (sync): {python:10.0f} steps/s")
@@ -135,6 +147,28 @@ def run(args: argparse.Namespace) -> int:
     for n in sizes:
         if (n, 1) in by and (n, 2) in by:
             lines.append(f"- N = {n}: {by[(n, 2)][0] / by[(n, 1)][0]:.2f}x")
+    controlled = [k for k in modes if k[3] != "torque"]
+    if controlled:
+        lines += [
+            "",
+            "Action modes: the paper's controller runs natively at 2 ms inside each 20 ms "
+            "step (`residual`, `nullspace`); the cost of a step relative to a `torque`-mode "
+            "step of the same batch size and threads, measured in the same rounds:",
+            "",
+            "| env | mode | N | threads | Python API steps/s | Rust alone steps/s "
+            "| cost x torque (Python) | cost x torque (Rust) |",
+            "|---|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for key in sorted(modes, key=lambda k: (k[0], k[1], k[2], k[3] != "torque", k[3])):
+            name, n, t, mode = key
+            torque = modes.get((name, n, t, "torque"))
+            if torque is None or (mode == "torque" and (name, n, t, "residual") not in modes):
+                continue
+            p, r = modes[key]
+            lines.append(
+                f"| {name} | {mode} | {n} | {t} | {p:,.0f} | {r:,.0f} "
+                f"| {torque[0] / p:.1f} | {torque[1] / r:.1f} |"
+            )
     text = "\n".join(lines) + "\n"
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -146,6 +180,12 @@ def run(args: argparse.Namespace) -> int:
 def add_parser(sub) -> None:
     p = sub.add_parser("bench", help="throughput vs MuJoCo Reacher-v5/Hopper-v5")
     p.add_argument("--sizes", default="1,64,1024,4096", help="comma-separated batch sizes")
+    p.add_argument(
+        "--mode-sizes",
+        default="64,1024",
+        help="batch sizes for the controller modes (empty: none)",
+    )
+    p.add_argument("--six-dof", action="store_true", help="also UVMS6DOF-v0, N = 1024")
     p.add_argument("--seconds", type=float, default=1.0, help="measuring window, s")
     p.add_argument("--repeat", type=int, default=3, help="rounds (the best window is kept)")
     p.add_argument("--out", default="out/bench.md")
