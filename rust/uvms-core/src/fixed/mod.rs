@@ -389,7 +389,18 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             let row = r.rows[a];
             twist[row] + r.task_gain * k.error[row]
         });
-        let mut jjt = jt * jt.transpose();
+        // J Jᵀ (symmetric: the lower triangle, mirrored).
+        let mut jjt = SMatrix::<f64, M, M>::zeros();
+        for a in 0..M {
+            for b in 0..=a {
+                let mut v = 0.0;
+                for c in 0..N {
+                    v += jt[(a, c)] * jt[(b, c)];
+                }
+                jjt[(a, b)] = v;
+                jjt[(b, a)] = v;
+            }
+        }
         // No damping while σ_min ≥ σ₀, i.e. while J Jᵀ − σ₀² I is positive definite (the
         // general code's test); trace((J Jᵀ)⁻¹) < 1/σ₀² proves it from the factorisation
         // that the solve needs anyway, and the test itself runs only when that fails.
@@ -419,9 +430,6 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             }
         }
         let ch = factor.ok_or(ControlError::Singular)?;
-        // J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹.
-        let mut x_mat = jt;
-        ch.solve_mut(&mut x_mat);
         let (index, grad) = if r.index_active {
             r.index_gradient(k, &x.q)
         } else {
@@ -429,8 +437,23 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         };
         let kappa = r.kappa * ramp(r.kappa_ramp, t - self.t0);
         let h = grad * kappa - self.gamma;
-        let y = jt * h;
-        let zeta = x_mat.transpose() * (vt + y) - h;
+        // ζ = J⁺ (v_t + J h) − h with J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹: one M-vector solve (J⁺ itself
+        // is not needed).
+        let mut w = SMatrix::<f64, M, 1>::from_fn(|a, _| {
+            let mut v = vt[a];
+            for c in 0..N {
+                v += jt[(a, c)] * h[c];
+            }
+            v
+        });
+        ch.solve_mut(&mut w);
+        let zeta = SVector::<f64, N>::from_fn(|c, _| {
+            let mut v = -h[c];
+            for a in 0..M {
+                v += jt[(a, c)] * w[a];
+            }
+            v
+        });
         if zeta.iter().any(|z| !z.is_finite()) {
             return Err(ControlError::Dynamics(crate::DynamicsError::NonFinite));
         }
