@@ -46,7 +46,8 @@ ALGOS = ("ppo", "a2c", "sac", "td3")
 MODES = ("torque", "residual", "nullspace")
 #: Seeds of the held-out evaluation episodes: episode k of an evaluation has seed
 #: EVAL_SEED + k. Training episodes are seeded from the run's seed (env i of the batch with
-#: seed · 10⁶ + i, then its own stream); compare uses its own range (COMPARE_SEED).
+#: seed · 10⁶ + i, then its own stream; a resumed session with seed · 10⁶ + the steps done
+#: + i); compare uses its own range (COMPARE_SEED).
 EVAL_SEED = 2**40
 COMPARE_SEED = 2**41
 
@@ -146,7 +147,7 @@ def make_env(
         raise SystemExit(f"--env: expected one of {sorted(ENVS)}, got {env_id!r}")
     kwargs = {**ENVS[env_id], **env_kwargs}
     env = UVMSVecEnv(n_envs, num_threads=threads, info_keys=info_keys, **kwargs)
-    env.seed(seed * 1_000_000)
+    env.seed(seed)
     env = VecMonitor(env, info_keywords=info_keys)
     if norm is not None:
         env = VecNormalize(env, **norm)
@@ -330,6 +331,10 @@ def train(args: argparse.Namespace) -> Path:
             verbose=0,
             **{k: v for k, v in algo_kwargs.items() if k != "policy"},
         )
+    # SB3 seeds the env with `seed` (env i: seed + i), which makes the runs of seeds 0, 1, 2
+    # start on shifted copies of the same episodes: seed them apart (applied at the reset
+    # that learn() starts with).
+    env.seed(args.seed * 1_000_000 + model.num_timesteps)
     vecnorm = model.get_vec_normalize_env()
     eval_seeds = [EVAL_SEED + k for k in range(args.eval_episodes)]
     eval_csv = run_dir / "eval.csv"

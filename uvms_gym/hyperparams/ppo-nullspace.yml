@@ -4,7 +4,7 @@
 # How these were chosen: docs/rl.md ("Hyperparameters").
 UVMS-v0:
   n_envs: 64
-  n_timesteps: !!float 3e6
+  n_timesteps: !!float 1e7
   policy: 'MlpPolicy'
   normalize: true
   n_steps: 128
@@ -22,7 +22,7 @@ UVMS-v0:
 
 UVMS6DOF-v0:
   n_envs: 64
-  n_timesteps: !!float 3e6
+  n_timesteps: !!float 1e7
   policy: 'MlpPolicy'
   normalize: true
   n_steps: 128

@@ -146,7 +146,7 @@ impl Default for TaskConfig {
             obs_noise: 0.0,
             action_mode: ActionMode::Torque,
             residual_scale: 0.2,
-            nullspace_scale: 0.5,
+            nullspace_scale: 2.0,
             w_track: 1.0,
             w_energy: 0.25,
             w_att: 0.25,
