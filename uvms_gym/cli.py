@@ -11,7 +11,11 @@ from uvms_gym import Model
 
 
 def demo(args: argparse.Namespace) -> int:
-    """Print the preset's summary, then run the paper's task in the environment."""
+    """The main job: the shipped learned policies against the paper's controller and its
+    hand-designed variants on the same seeded episodes (``uvms-gym compare``), then one
+    episode of the paper's task with the paper's controller, written as a GIF."""
+    from uvms_gym import compare, policies
+
     model = Model.preset(args.preset)
     mass, volume = model.totals
     print(model)
@@ -28,6 +32,26 @@ def demo(args: argparse.Namespace) -> int:
     print(f"  r_CG - r_CB = {(cg - cb).round(4)} m")
     print(f"  M(q) eigenvalues: {np.linalg.eigvalsh(model.mass_matrix(eta0, q0)).round(3)}")
 
+    if args.preset == "paper-planar":
+        names = ["smc", "smc-horizontal", "smc-ik", "smc-torque", *policies.SHIPPED]
+        print(
+            f"\n  Learned policies against the paper's controller: {len(names)} policies on "
+            f"the same {args.episodes} seeded episodes of UVMS-v0 (uvms-gym compare)\n"
+        )
+        parser = argparse.ArgumentParser()
+        compare.add_parser(parser.add_subparsers())
+        cargs = parser.parse_args(
+            [
+                "compare",
+                "--policies",
+                ",".join(names),
+                "--episodes",
+                str(args.episodes),
+                "--out",
+                str(Path(args.out) / "compare"),
+            ]
+        )
+        compare.compare(cargs)
     episode(args)
     return 0
 
@@ -85,10 +109,11 @@ def episode(args: argparse.Namespace) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="uvms-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("demo", help="model summary and a short simulation")
+    p = sub.add_parser("demo", help="the main job: learned policies against the paper's controller")
     p.add_argument("--preset", default="paper-planar")
-    p.add_argument("--seconds", type=float, default=8.0)
-    p.add_argument("--out", default="out", help="folder for demo.gif")
+    p.add_argument("--episodes", type=int, default=256, help="paired episodes to compare")
+    p.add_argument("--seconds", type=float, default=8.0, help="length of the GIF's episode")
+    p.add_argument("--out", default="out", help="folder for compare/ and demo.gif")
     p.set_defaults(func=demo)
     from uvms_gym import bench
 
