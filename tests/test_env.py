@@ -543,7 +543,7 @@ def test_nullspace_actions_move_the_arm_not_the_tip():
     zero.reset(seed=1)
     moved.reset(seed=1)
     gamma = np.zeros(6, np.float32)
-    gamma[3] = 0.6  # joint 1 rate in the null space
+    gamma[3] = 0.15  # joint 1 rate in the null space: 0.3 rad/s (nullspace_scale 2)
     for _ in range(100):
         _, _, _, _, i0 = zero.step(np.zeros(6, np.float32))
         _, _, _, _, i1 = moved.step(gamma)

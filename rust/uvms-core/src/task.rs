@@ -76,7 +76,7 @@ pub struct TaskConfig {
     pub residual_scale: f64,
     /// Null-space actions are scaled to this γ magnitude (per component, SI).
     pub nullspace_scale: f64,
-    /// Reward weights (relative: the reward is their weighted mean, see [`reward`]) of
+    /// Reward weights (relative: the reward is their weighted mean, see [`reward_terms`]) of
     /// tracking, actuator energy, attitude (J_p3), joint-limit proximity and restoring
     /// moment (J_p1).
     pub w_track: f64,
