@@ -5,7 +5,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
-use uvms_core::{dynamics, kinematics, Data, DynamicsError, Integrator, Model, State, Stepper};
+use uvms_core::{
+    dynamics, dynamics::kinematics, Data, DynamicsError, Integrator, Model, State, Stepper,
+};
 
 fn bench(c: &mut Criterion) {
     for name in ["paper-planar", "paper-6dof"] {

@@ -4,7 +4,7 @@
 //! `action_mode` torque, residual or nullspace, default torque; `model` a preset name or
 //! TOML path, default `paper-planar`).
 use uvms_core::batch::{Autoreset, Batch};
-use uvms_core::task::{ActionMode, TaskConfig};
+use uvms_core::env::{ActionMode, TaskConfig};
 use uvms_core::Model;
 
 fn main() {

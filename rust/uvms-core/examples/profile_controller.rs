@@ -3,11 +3,11 @@
 //! [fixed|general]` (both by default).
 use std::time::Instant;
 use uvms_core::batch::controller_loop;
+use uvms_core::control::fixed;
+use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
 use uvms_core::control::Controller;
-use uvms_core::fixed;
-use uvms_core::task::{ActionMode, TaskConfig};
-use uvms_core::trajectory::{TimeScaling, TipTrajectory};
-use uvms_core::{kinematics, Data, Model, State};
+use uvms_core::env::{ActionMode, TaskConfig};
+use uvms_core::{dynamics::kinematics, Data, Model, State};
 
 fn main() {
     let name = std::env::args()

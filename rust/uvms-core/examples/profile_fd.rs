@@ -1,5 +1,5 @@
 //! Tight loop over forward dynamics for profiling: `cargo run --release --example profile_fd`.
-use uvms_core::{dynamics, kinematics, Data, Model, State};
+use uvms_core::{dynamics, dynamics::kinematics, Data, Model, State};
 fn main() {
     let model = Model::preset("paper-planar").unwrap();
     let s = State::from_eta(&[0.0; 6], &[0.35, 1.22, -1.05], &vec![0.1; model.ndof()]);

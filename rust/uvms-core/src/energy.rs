@@ -2,7 +2,7 @@
 //! (the paper reproduction, the RL environment's reward and info).
 //!
 //! * Thrusters: ideal (actuator-disk, momentum-theory) shaft power of a thruster at rest in
-//!   the water, P_j = |T_j|^{3/2} / √(2 ρ A_j) ([`crate::thrusters::Thrusters::ideal_power`]),
+//!   the water, P_j = |T_j|^{3/2} / √(2 ρ A_j) ([`crate::model::thrusters::Thrusters::ideal_power`]),
 //!   summed over the thrusters. It ignores the inflow from the vehicle's own speed
 //!   (which lowers the power at a given thrust) and propeller/motor losses (which raise it:
 //!   real figures of merit are 0.5–0.8), so it is a lower bound of the electrical power

@@ -3,12 +3,12 @@
 //! The vehicle attitude is integrated as a unit quaternion (no Euler-angle singularity);
 //! η = [x, y, z, φ, θ, ψ] (ZYX Euler angles, Fossen) is derived from it for the API.
 
-use crate::data::Data;
 use crate::dynamics;
+use crate::dynamics::data::Data;
+use crate::dynamics::kinematics;
+use crate::dynamics::planar;
 use crate::error::DynamicsError;
-use crate::kinematics;
 use crate::model::Model;
-use crate::planar;
 use nalgebra::{DVector, Quaternion, UnitQuaternion, Vector3, Vector4};
 
 /// Position, attitude, joint angles and generalised velocity of one UVMS.

@@ -8,28 +8,17 @@
 
 pub mod batch;
 pub mod control;
-pub mod data;
 pub mod dynamics;
 pub mod energy;
+pub mod env;
 pub mod error;
-pub mod fixed;
-pub mod hydro;
 pub mod integrate;
-pub mod kinematics;
 pub mod linalg;
 pub mod model;
 pub mod paper;
-pub mod planar;
-pub mod presets;
-pub mod redundancy;
-pub mod smc;
 pub mod spatial;
-pub mod spec;
-pub mod task;
-pub mod thrusters;
-pub mod trajectory;
 
-pub use data::Data;
+pub use dynamics::data::Data;
 pub use error::{DynamicsError, ModelError};
 pub use integrate::{Integrator, State, Stepper};
 pub use model::Model;

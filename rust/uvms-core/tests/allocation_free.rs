@@ -7,8 +7,8 @@
 //! global, so nothing else may run concurrently in this binary.
 
 use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
-use uvms_core::task::{ActionMode, TaskConfig};
-use uvms_core::{dynamics, kinematics, Data, Integrator, Model, State, Stepper};
+use uvms_core::env::{ActionMode, TaskConfig};
+use uvms_core::{dynamics, dynamics::kinematics, Data, Integrator, Model, State, Stepper};
 
 mod common;
 use common::{allocations, allocations_here};

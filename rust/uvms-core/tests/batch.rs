@@ -2,7 +2,7 @@
 //! divergence confined to one environment, autoreset semantics.
 
 use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
-use uvms_core::task::TaskConfig;
+use uvms_core::env::TaskConfig;
 use uvms_core::Model;
 
 struct Bufs {

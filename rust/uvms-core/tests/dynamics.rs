@@ -3,9 +3,9 @@
 //! Jacobian by finite differences, and closed-form cases.
 
 use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
+use uvms_core::dynamics::kinematics;
 use uvms_core::dynamics::{self, Terms};
-use uvms_core::kinematics;
-use uvms_core::spec::ModelSpec;
+use uvms_core::model::spec::ModelSpec;
 use uvms_core::{Data, Integrator, Model, State, Stepper};
 
 /// Small deterministic generator (tests must be reproducible).
@@ -698,7 +698,7 @@ fn joint_friction() {
         e_prev = e;
     }
 
-    let mut scratch = uvms_core::smc::RneaScratch::new(&model);
+    let mut scratch = uvms_core::control::smc::RneaScratch::new(&model);
     let s = random_state(&model, &mut rng);
     configure(&model, &mut data, &s);
     let acc = rng.vec(model.ndof(), 1.0);
@@ -711,14 +711,14 @@ fn joint_friction() {
         Terms::ALL,
         &mut a,
     );
-    uvms_core::smc::rnea_two_velocity(
+    uvms_core::control::smc::rnea_two_velocity(
         &model,
         &data,
         &mut scratch,
         s.zeta.as_slice(),
         s.zeta.as_slice(),
         &acc,
-        uvms_core::smc::TwoVelocityTerms::ALL,
+        uvms_core::control::smc::TwoVelocityTerms::ALL,
         &mut b2,
     );
     for k in 0..model.ndof() {
@@ -790,13 +790,13 @@ fn planar_algorithms_equal_the_spatial_ones() {
         if trial % 4 == 0 {
             model.env.current = Vector3::zeros(); // the still-water branch
         }
-        assert!(uvms_core::planar::model_is_planar(&model));
+        assert!(uvms_core::dynamics::planar::model_is_planar(&model));
         let n = model.ndof();
         let mut data = Data::new(&model);
         for _ in 0..5 {
             let s = random_state(&model, &mut rng);
             configure(&model, &mut data, &s);
-            assert!(uvms_core::planar::applies(&model, &data));
+            assert!(uvms_core::dynamics::planar::applies(&model, &data));
             let tau = rng.vec(n, 300.0);
             let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
             dynamics::forward(&model, &mut data, s.zeta.as_slice(), &tau, &mut a).unwrap();
@@ -812,8 +812,15 @@ fn planar_algorithms_equal_the_spatial_ones() {
             worst = worst.max(rel_err(h_planar.as_slice(), data.bias.as_slice()));
             let acc = rng.vec(n, 2.0);
             for terms in [Terms::ALL, Terms::RESTORING, Terms::INERTIA] {
-                uvms_core::planar::sync_from_spatial(&mut data);
-                uvms_core::planar::rnea(&model, &mut data, s.zeta.as_slice(), &acc, terms, &mut a);
+                uvms_core::dynamics::planar::sync_from_spatial(&mut data);
+                uvms_core::dynamics::planar::rnea(
+                    &model,
+                    &mut data,
+                    s.zeta.as_slice(),
+                    &acc,
+                    terms,
+                    &mut a,
+                );
                 dynamics::rnea(&model, &mut data, s.zeta.as_slice(), &acc, terms, &mut b);
                 worst = worst.max(rel_err(&a, &b));
             }
@@ -828,18 +835,18 @@ fn planar_path_applies_only_to_planar_motion() {
     let mut rng = Rng(43);
     let planar = Model::preset("paper-planar").unwrap();
     let six = Model::preset("paper-6dof").unwrap();
-    assert!(uvms_core::planar::model_is_planar(&planar));
-    assert!(!uvms_core::planar::model_is_planar(&six));
+    assert!(uvms_core::dynamics::planar::model_is_planar(&planar));
+    assert!(!uvms_core::dynamics::planar::model_is_planar(&six));
     let mut sway = planar.clone();
     sway.env.current = Vector3::new(0.1, 0.2, 0.0);
-    assert!(!uvms_core::planar::model_is_planar(&sway));
+    assert!(!uvms_core::dynamics::planar::model_is_planar(&sway));
     // A rolled attitude leaves the plane: the dispatching forward must give the spatial result.
     let mut data = Data::new(&planar);
     let s = random_state(&planar, &mut rng);
     let mut rolled = s.clone();
     rolled.attitude = UnitQuaternion::from_euler_angles(0.3, 0.2, 0.0);
     configure(&planar, &mut data, &rolled);
-    assert!(!uvms_core::planar::applies(&planar, &data));
+    assert!(!uvms_core::dynamics::planar::applies(&planar, &data));
     let tau = rng.vec(planar.ndof(), 100.0);
     let (mut a, mut b) = (vec![0.0; 6], vec![0.0; 6]);
     dynamics::forward(&planar, &mut data, s.zeta.as_slice(), &tau, &mut a).unwrap();
@@ -850,15 +857,16 @@ fn planar_path_applies_only_to_planar_motion() {
     let mut spec = planar.spec.clone();
     spec.links[1].joint_origin_rpy = [0.3, 0.0, 0.0];
     let bent = Model::from_spec(spec).unwrap();
-    assert!(!uvms_core::planar::model_is_planar(&bent));
+    assert!(!uvms_core::dynamics::planar::model_is_planar(&bent));
     let mut data = Data::new(&bent);
     configure(&bent, &mut data, &s);
     dynamics::forward(&bent, &mut data, s.zeta.as_slice(), &tau, &mut a).unwrap();
     dynamics::forward_spatial(&bent, &mut data, s.zeta.as_slice(), &tau, &mut b).unwrap();
     assert_eq!(a, b);
-    uvms_core::planar::sync_from_spatial(&mut data);
+    uvms_core::dynamics::planar::sync_from_spatial(&mut data);
     let mut c = vec![0.0; 6];
-    uvms_core::planar::forward(&bent, &mut data, s.zeta.as_slice(), &tau, &mut c).unwrap();
+    uvms_core::dynamics::planar::forward(&bent, &mut data, s.zeta.as_slice(), &tau, &mut c)
+        .unwrap();
     assert!(rel_err(&c, &b) > 1e-3, "{c:?} vs {b:?}");
 }
 
@@ -870,7 +878,7 @@ fn stepping_on_the_planar_path_follows_the_spatial_path() {
     // component of 1e-300 fails the exact planarity test and changes nothing else.
     let mut off = model.clone();
     off.cylinders[0].dir.y = 1e-300;
-    assert!(!uvms_core::planar::model_is_planar(&off));
+    assert!(!uvms_core::dynamics::planar::model_is_planar(&off));
     let s0 = random_state(&model, &mut rng);
     let tau = rng.vec(model.ndof(), 50.0);
     let (mut sa, mut sb) = (s0.clone(), s0.clone());

@@ -1,4 +1,4 @@
-//! The fixed-size closed loop (`uvms_core::fixed`) against the general one it compiles:
+//! The fixed-size closed loop (`uvms_core::control::fixed`) against the general one it compiles:
 //! the same ζ_d, ζ̇_d, thrusts and torques to rounding, step after step, on both backends
 //! (in-plane for `paper-planar`, spatial for `paper-6dof`), with a payload the controller
 //! does not know, a current, null-space actions, forced damped least squares and random
@@ -6,11 +6,11 @@
 
 use nalgebra::{DVector, UnitQuaternion, Vector3};
 use uvms_core::batch::controller_loop;
+use uvms_core::control::fixed::{self, planar::Planar, spatial::Spatial, FixedLoop};
+use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
 use uvms_core::control::{ClosedLoop, Controller};
-use uvms_core::fixed::{self, planar::Planar, spatial::Spatial, FixedLoop};
-use uvms_core::task::{ActionMode, TaskConfig};
-use uvms_core::trajectory::{TimeScaling, TipTrajectory};
-use uvms_core::{kinematics, Data, Model, State};
+use uvms_core::env::{ActionMode, TaskConfig};
+use uvms_core::{dynamics::kinematics, Data, Model, State};
 
 struct Rng(u64);
 impl Rng {
@@ -253,7 +253,7 @@ fn compile_picks_the_fixed_loop_for_the_presets_and_falls_back_otherwise() {
     let model = Model::preset("paper-planar").unwrap();
     let nominal = model.with_payload(0.0, 0.0).unwrap();
     let mut cl = general(&model, false);
-    cl.smc.config.k2_rule = uvms_core::smc::K2Rule::Eq34;
+    cl.smc.config.k2_rule = uvms_core::control::smc::K2Rule::Eq34;
     let c = fixed::compile(cl, &nominal);
     assert!(format!("{c:?}").starts_with("ClosedLoop"));
 }

@@ -4,15 +4,17 @@
 //! of Ṁ − 2C for its Coriolis factorisation, and the reference integrator.
 
 use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
-use uvms_core::dynamics::{self, Terms};
-use uvms_core::hydro::cylinder_drag;
-use uvms_core::redundancy::{
+use uvms_core::control::redundancy::{
     center_jacobians, IndexWeights, LimitBuffer, PerformanceIndex, RedundancyResolver,
     ReferenceGenerator, ResolverConfig,
 };
-use uvms_core::smc::{drag_two_velocity, rnea_two_velocity, RneaScratch, TwoVelocityTerms};
-use uvms_core::trajectory::{TimeScaling, TipTrajectory};
-use uvms_core::{kinematics, Data, Model, State};
+use uvms_core::control::smc::{
+    drag_two_velocity, rnea_two_velocity, RneaScratch, TwoVelocityTerms,
+};
+use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
+use uvms_core::dynamics::{self, Terms};
+use uvms_core::model::hydro::cylinder_drag;
+use uvms_core::{dynamics::kinematics, Data, Model, State};
 
 /// Deterministic pseudo-random numbers in [−1, 1].
 struct Rng(u64);

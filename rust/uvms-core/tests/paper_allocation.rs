@@ -2,9 +2,9 @@
 //! the redundancy resolution plus ζ̇_d), sliding-mode controller, thruster allocation and
 //! the plant step, as a batched environment calls them.
 
+use uvms_core::control::smc::SmcConfig;
 use uvms_core::control::{ClosedLoop, LoopConfig};
 use uvms_core::paper::{scenario, Method, PaperSetup, Simulation};
-use uvms_core::smc::SmcConfig;
 use uvms_core::Model;
 
 mod common;

@@ -1,8 +1,8 @@
 //! The paper's simulations on the shipped `paper-planar` preset with the documented
 //! parameters (`PaperSetup::new`): the claims of issue 3's "Must show" list.
 
+use uvms_core::control::smc::K2Rule;
 use uvms_core::paper::{run, Method, PaperRun, PaperSetup, Simulation};
-use uvms_core::smc::K2Rule;
 use uvms_core::Model;
 
 const DEG: f64 = std::f64::consts::PI / 180.0;

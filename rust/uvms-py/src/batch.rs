@@ -12,9 +12,9 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
 use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
-use uvms_core::kinematics;
-use uvms_core::task::{ActionMode, TaskConfig, INFO_FIELDS};
-use uvms_core::trajectory::TipTrajectory;
+use uvms_core::control::trajectory::TipTrajectory;
+use uvms_core::dynamics::kinematics;
+use uvms_core::env::{ActionMode, TaskConfig, INFO_FIELDS};
 
 fn err(e: String) -> PyErr {
     PyValueError::new_err(e)
@@ -322,7 +322,7 @@ impl PyBatch {
     /// [(name, start, length)] of the observation blocks.
     #[getter]
     fn obs_layout(&self) -> Vec<(String, usize, usize)> {
-        uvms_core::task::obs_layout(self.batch.model(), self.batch.action_dim())
+        uvms_core::env::obs_layout(self.batch.model(), self.batch.action_dim())
             .into_iter()
             .map(|(n, a, l)| (n.to_string(), a, l))
             .collect()
@@ -339,7 +339,7 @@ impl PyBatch {
         &self,
         py: Python<'py>,
     ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
-        let (lo, hi) = uvms_core::task::obs_bounds(
+        let (lo, hi) = uvms_core::env::obs_bounds(
             self.batch.model(),
             self.batch.config(),
             self.batch.action_dim(),

@@ -8,19 +8,19 @@ use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
-use uvms_core::control::ControlError;
-use uvms_core::model::Model;
-use uvms_core::paper::{self, Method, PaperSetup, Simulation, Summary};
-use uvms_core::redundancy::{
+use uvms_core::control::redundancy::{
     self, DlsConfig, IndexWeights, PerformanceIndex, RedundancyResolver, ReferenceGenerator,
     ResolverConfig,
 };
-use uvms_core::smc::{
+use uvms_core::control::smc::{
     K2Rule, PayloadBound, SlidingModeController, SmcConfig, SmcOutput, SmcTuning,
 };
+use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
+use uvms_core::control::ControlError;
+use uvms_core::model::Model;
+use uvms_core::paper::{self, Method, PaperSetup, Simulation, Summary};
 use uvms_core::spatial::Pose;
-use uvms_core::trajectory::{TimeScaling, TipTrajectory};
-use uvms_core::{kinematics, Data, Integrator, State};
+use uvms_core::{dynamics::kinematics, Data, Integrator, State};
 
 type Arr1<'py> = Bound<'py, PyArray1<f64>>;
 type Arr2<'py> = Bound<'py, PyArray2<f64>>;

@@ -10,8 +10,8 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyModule;
+use uvms_core::dynamics::kinematics;
 use uvms_core::dynamics::{self, Terms};
-use uvms_core::kinematics;
 use uvms_core::model::DOF_NAMES;
 use uvms_core::{Data, Integrator, Model, State, Stepper};
 
@@ -616,7 +616,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     control::register(m)?;
     m.add(
         "PRESETS",
-        uvms_core::presets::PRESETS
+        uvms_core::model::presets::PRESETS
             .iter()
             .map(|(n, _)| *n)
             .collect::<Vec<_>>(),

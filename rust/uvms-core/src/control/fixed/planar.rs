@@ -1,15 +1,15 @@
 //! The in-plane backend of the fixed-size loop, for planar models (the paper's system):
-//! kinematics, task error and Jacobians on the in-plane poses of [`crate::planar`], the
-//! SMC's terms by [`crate::planar::rnea_two_velocity`] and [`crate::planar::crba`]. For a
+//! kinematics, task error and Jacobians on the in-plane poses of [`crate::dynamics::planar`], the
+//! SMC's terms by [`crate::dynamics::planar::rnea_two_velocity`] and [`crate::dynamics::planar::crba`]. For a
 //! planar model at a pure-pitch attitude these equal the spatial ones exactly (up to
 //! rounding): every rotation is about y, so the out-of-plane rows are zero and the
-//! in-plane rows need only the in-plane components ([`crate::planar`]).
+//! in-plane rows need only the in-plane components ([`crate::dynamics::planar`]).
 
 use super::{spatial, Backend, ControlDynamics, PoseError, TaskKinematics, VehiclePose};
-use crate::data::Data;
+use crate::control::trajectory::{rotation_vector, TipTarget};
+use crate::dynamics::data::Data;
+use crate::dynamics::planar::{self, about_y, Pose2, TwoVelocityOut};
 use crate::model::Model;
-use crate::planar::{self, about_y, Pose2, TwoVelocityOut};
-use crate::trajectory::{rotation_vector, TipTarget};
 use nalgebra::{Matrix3, SVector, UnitQuaternion, Vector3};
 
 /// sin and cos of each joint angle, near the angles last computed in full: by the angle

@@ -119,7 +119,7 @@ pub struct TaskConfig {
     /// horizontal-J_p1 variant, Han's index or inverse kinematics only.
     pub controller_index: Method,
     /// The controller's joint-limit buffer (β, w) added to its index
-    /// ([`crate::redundancy::LimitBuffer`]; w = 0 turns it off, leaving the paper's index):
+    /// ([`crate::control::redundancy::LimitBuffer`]; w = 0 turns it off, leaving the paper's index):
     /// the episode ends at a joint limit, and the paper's quadratic J_p2 alone lets about
     /// 6 % of the default episodes reach one.
     pub limit_buffer_start: f64,

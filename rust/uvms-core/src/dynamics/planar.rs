@@ -21,10 +21,10 @@
 //! Ordering: an in-plane 3-vector is `[x, z, θ]`, the components 0, 2 and 4 of a
 //! linear-first spatial 6-vector (body frame); θ is the rotation about +y, nose-up.
 
-use crate::data::Data;
+use crate::dynamics::data::Data;
 use crate::dynamics::Terms;
 use crate::error::DynamicsError;
-use crate::hydro::Cylinder;
+use crate::model::hydro::Cylinder;
 use crate::model::Model;
 use crate::spatial::Pose;
 use nalgebra::{Matrix3, Matrix6, Vector3};
@@ -32,7 +32,7 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 /// Indices of [v_x, v_z, ω_y] in a linear-first spatial 6-vector.
 pub const PLANE: [usize; 3] = [0, 2, 4];
 
-/// Gauss–Legendre nodes and weights on [−1, 1] (as in [`crate::hydro`]).
+/// Gauss–Legendre nodes and weights on [−1, 1] (as in [`crate::model::hydro`]).
 const GL_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
 const GL_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
 
@@ -94,7 +94,7 @@ pub fn model_is_planar(model: &Model) -> bool {
 }
 
 /// Whether the in-plane algorithms give this model's dynamics exactly at the configuration
-/// in `data` (after [`crate::kinematics::update`]): [`model_is_planar`] and the vehicle
+/// in `data` (after [`crate::dynamics::kinematics::update`]): [`model_is_planar`] and the vehicle
 /// attitude a pure pitch.
 #[inline]
 pub fn applies(model: &Model, data: &Data) -> bool {
@@ -281,7 +281,7 @@ impl Pose2 {
 }
 
 /// Fill `data.planar.local` and `.world` from the spatial poses in `data` (after
-/// [`crate::kinematics::update`]). Requires [`applies`].
+/// [`crate::dynamics::kinematics::update`]). Requires [`applies`].
 pub fn sync_from_spatial(data: &mut Data) {
     let p = &mut data.planar.bodies;
     for ((b, l), w) in p.iter_mut().zip(data.local.iter()).zip(data.world.iter()) {
@@ -345,7 +345,7 @@ fn cross_force(v: &Vector3<f64>, f: &Vector3<f64>) -> Vector3<f64> {
 
 /// Strip-theory drag wrench (in-plane, link frame at the link origin) of a link cylinder
 /// along a direction in the plane, moving with in-plane twist `v` relative to the water:
-/// the in-plane case of [`crate::hydro::cylinder_drag`]. The normal speed is linear along
+/// the in-plane case of [`crate::model::hydro::cylinder_drag`]. The normal speed is linear along
 /// the link, so 3-point Gauss–Legendre on each side of its zero integrates |v_n| v_n (and
 /// its moment) exactly.
 fn cylinder_drag(cyl: &Cylinder, v: &Vector3<f64>, rho: f64) -> Vector3<f64> {
@@ -495,7 +495,7 @@ fn rnea_impl(
 }
 
 /// The in-plane two-velocity drag D(v) w of a link cylinder (the in-plane case of
-/// [`crate::hydro::cylinder_drag_two_velocity`]): per unit length −½ρC_dD |v_n| w_n and
+/// [`crate::model::hydro::cylinder_drag_two_velocity`]): per unit length −½ρC_dD |v_n| w_n and
 /// axial −½ρC_f πD |v_t| w_t L, quadrature split where v's normal speed changes sign.
 fn cylinder_drag_two_velocity(
     cyl: &Cylinder,
@@ -563,7 +563,7 @@ pub struct TwoVelocityOut<'a> {
 }
 
 /// The in-plane two-velocity inverse dynamics of the sliding-mode controller: the planar
-/// case of [`crate::smc::rnea_two_velocity`] with every term, for actual ζ, reference ζ_r
+/// case of [`crate::control::smc::rnea_two_velocity`] with every term, for actual ζ, reference ζ_r
 /// and ζ̇_r (ndof each), on the in-plane poses in `data.planar` (after [`update`]).
 pub fn rnea_two_velocity(
     model: &Model,
@@ -847,7 +847,11 @@ mod tests {
             Vector3::new(0.0, 0.0, 0.7),
         ] {
             let got = cylinder_drag(&cyl, &v, 1025.0);
-            let want = project(&crate::hydro::cylinder_drag(&cyl, &embed(&v), 1025.0));
+            let want = project(&crate::model::hydro::cylinder_drag(
+                &cyl,
+                &embed(&v),
+                1025.0,
+            ));
             assert!(
                 (got - want).norm() <= 1e-12 * want.norm(),
                 "{got} vs {want}"

@@ -27,14 +27,14 @@
 //!   rates; g₃ = T(Θ)ᵀ [W31 φ, W32 θ, 0]ᵀ on the body rates, with Θ̇ = T(Θ) ω (ZYX Euler-rate
 //!   map). Hence, in the null space, dJ_p/dt = −κ gᵀ (I − J⁺J) g ≤ 0.
 
+use crate::control::trajectory::{rotation_vector, TipTarget, TipTrajectory};
 use crate::control::{check_scalar, check_vec, ControlError};
-use crate::data::Data;
+use crate::dynamics::data::Data;
 use crate::dynamics::expand;
+use crate::dynamics::kinematics;
 use crate::integrate::State;
-use crate::kinematics;
 use crate::model::Model;
 use crate::spatial::Pose;
-use crate::trajectory::{rotation_vector, TipTarget, TipTrajectory};
 use nalgebra::{
     Cholesky, DMatrix, DVector, Matrix3, Matrix6, Quaternion, SymmetricEigen, UnitQuaternion,
     Vector3, Vector4,
@@ -682,7 +682,9 @@ pub fn ramp(duration: f64, u: f64) -> f64 {
     if duration <= 0.0 {
         return 1.0;
     }
-    crate::trajectory::TimeScaling::Cubic.eval(u / duration).0
+    crate::control::trajectory::TimeScaling::Cubic
+        .eval(u / duration)
+        .0
 }
 
 /// The desired state the controller tracks.

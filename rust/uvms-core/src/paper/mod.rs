@@ -14,15 +14,15 @@
 //! [`run`] returns a time series ([`Trace`]) and the metrics of the paper's claims
 //! ([`Summary`]), computed over every control step.
 
+use crate::control::redundancy::{DlsConfig, IndexWeights, PerformanceIndex, ResolverConfig};
+use crate::control::smc::{K2Rule, PayloadBound, SmcConfig, SmcTuning};
+use crate::control::trajectory::{rotation_vector, TimeScaling, TipTrajectory};
 use crate::control::{ClosedLoop, ControlError, LoopConfig};
-use crate::data::Data;
 use crate::dynamics;
+use crate::dynamics::data::Data;
+use crate::dynamics::kinematics;
 use crate::integrate::State;
-use crate::kinematics;
 use crate::model::Model;
-use crate::redundancy::{DlsConfig, IndexWeights, PerformanceIndex, ResolverConfig};
-use crate::smc::{K2Rule, PayloadBound, SmcConfig, SmcTuning};
-use crate::trajectory::{rotation_vector, TimeScaling, TipTrajectory};
 use nalgebra::{SymmetricEigen, Vector3};
 
 /// Which trajectory generator feeds the SMC.
@@ -176,7 +176,7 @@ impl PaperSetup {
                 w1: [1.0; 3],
                 w2: vec![0.005; n],
                 w3: [5.0, 5.0],
-                limit_buffer: crate::redundancy::LimitBuffer::OFF,
+                limit_buffer: crate::control::redundancy::LimitBuffer::OFF,
             },
             dls: DlsConfig::default(),
             smc: SmcTuning::default(),
@@ -544,7 +544,8 @@ pub fn run_custom(
     let mut prev_outside = false;
     let deg = std::f64::consts::PI / 180.0;
     let mut row = vec![0.0; names.len()];
-    let mut target = crate::trajectory::TipTarget::at_rest(&crate::spatial::Pose::identity());
+    let mut target =
+        crate::control::trajectory::TipTarget::at_rest(&crate::spatial::Pose::identity());
 
     for k in 0..=steps {
         let t = cl.t;

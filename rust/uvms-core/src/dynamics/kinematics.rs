@@ -4,7 +4,7 @@
 //! A configuration is the vehicle position `pos` (earth frame NED, m), its attitude `rot`
 //! (body → earth rotation matrix) and the joint angles `q` (rad, length n).
 
-use crate::data::Data;
+use crate::dynamics::data::Data;
 use crate::model::Model;
 use crate::spatial::{axis_rotation, Pose};
 use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};

@@ -12,18 +12,22 @@
 //! * [`crba`]: composite-rigid-body mass matrix.
 //! * [`forward`]: ζ̇ = M⁻¹(τ − h) by Cholesky.
 //!
-//! [`crba`], [`bias`] and so [`forward`] run the in-plane algorithms of [`crate::planar`]
+//! [`crba`], [`bias`] and so [`forward`] run the in-plane algorithms of [`crate::dynamics::planar`]
 //! when the model and configuration are planar (the paper's planar UVMS), with results
 //! equal to the spatial ones ([`crba_spatial`], [`bias_spatial`]) to rounding.
 //!
-//! Call [`crate::kinematics::update`] for the configuration first; all functions then work
+//! Call [`crate::dynamics::kinematics::update`] for the configuration first; all functions then work
 //! on that configuration in `data`.
 
-use crate::data::Data;
+pub mod data;
+pub mod kinematics;
+pub mod planar;
+
+use crate::dynamics::data::Data;
 use crate::error::DynamicsError;
-use crate::hydro::cylinder_drag;
+use crate::model::hydro::cylinder_drag;
 use crate::model::Model;
-use crate::planar;
+
 use crate::spatial::{ang, cross_force, cross_motion, stack};
 use nalgebra::{Cholesky, DMatrix, SMatrix, SVector, Vector3, Vector6};
 

@@ -51,13 +51,13 @@
 //!   limits (the wrench keeps its direction), τ_v,applied = T F; τ_m clipped to ±max_torque.
 
 use crate::control::{check_scalar, check_vec, ControlError};
-use crate::data::Data;
 use crate::dynamics;
+use crate::dynamics::data::Data;
 
+use crate::control::redundancy::DesiredState;
+use crate::dynamics::kinematics;
 use crate::integrate::State;
-use crate::kinematics;
 use crate::model::Model;
-use crate::redundancy::DesiredState;
 use crate::spatial::{ang, cross_force, cross_motion, rigid_inertia, skew, stack};
 use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen, Vector3, Vector6};
 
@@ -128,8 +128,8 @@ fn body_coriolis(i: &nalgebra::Matrix6<f64>, v: &Vector6<f64>, w: &Vector6<f64>)
     cross_force(v, &(i * w)) + i * cross_motion(v, w)
 }
 
-/// Two-velocity strip-theory drag D(v) w: [`crate::hydro::cylinder_drag_two_velocity`].
-pub use crate::hydro::cylinder_drag_two_velocity as drag_two_velocity;
+/// Two-velocity strip-theory drag D(v) w: [`crate::model::hydro::cylinder_drag_two_velocity`].
+pub use crate::model::hydro::cylinder_drag_two_velocity as drag_two_velocity;
 
 /// Two-velocity inverse dynamics (after [`kinematics::update`]) into `out` (ndof):
 /// M ζ̇_r + C(q, ζ) ζ_r + D(ζ) ζ_r + G for reduced ζ (actual), ζ_r and ζ̇_r (ndof each),
@@ -654,7 +654,7 @@ impl SlidingModeController {
         // Errors (body frame) and their exact derivatives.
         let re = rot.transpose() * rot_d;
         let ep = rot.transpose() * (desired.position - state.position);
-        let eo = crate::trajectory::rotation_vector(&re);
+        let eo = crate::control::trajectory::rotation_vector(&re);
         dynamics::expand(nominal, state.zeta.as_slice(), self.vfull.as_mut_slice());
         dynamics::expand(nominal, desired.zeta.as_slice(), self.dfull.as_mut_slice());
         let (v, w) = (

@@ -1,6 +1,6 @@
 //! The paper's closed loop (redundancy resolution → reference → SMC → actuators → plant)
 //! on fixed-size matrices: the same algorithms as [`crate::control::ClosedLoop`],
-//! [`crate::redundancy`] and [`crate::smc`], compiled for one size of model (`N` DOFs, `M`
+//! [`crate::control::redundancy`] and [`crate::control::smc`], compiled for one size of model (`N` DOFs, `M`
 //! task rows, `NF` free vehicle DOFs, `J` joints) so that every vector and matrix lives on
 //! the stack and every loop has a known length. The environments' controller modes run it
 //! ([`crate::batch`]); the general code stays the reference it is tested against (equal to
@@ -19,14 +19,14 @@
 pub mod planar;
 pub mod spatial;
 
+use crate::control::redundancy::{ramp, IndexValue, IndexWeights};
+use crate::control::smc::{apply_actuators, K2Rule};
+use crate::control::trajectory::{TipTarget, TipTrajectory};
 use crate::control::{ClosedLoop, ControlError, Controller, LoopConfig};
 use crate::energy::EnergyMeter;
 use crate::integrate::{State, Stepper};
 use crate::linalg::Ldlt;
 use crate::model::Model;
-use crate::redundancy::{ramp, IndexValue, IndexWeights};
-use crate::smc::{apply_actuators, K2Rule};
-use crate::trajectory::{TipTarget, TipTrajectory};
 use nalgebra::{
     Matrix3, Matrix6, Quaternion, SMatrix, SVector, SymmetricEigen, UnitQuaternion, Vector3,
     Vector4,
@@ -43,7 +43,7 @@ pub struct TaskKinematics<const N: usize> {
     pub d: Vector3<f64>,
     pub jd: SMatrix<f64, 3, N>,
     /// Vehicle roll and pitch (ZYX Euler, rad) and the Euler-rate map T(roll, pitch)
-    /// ([`crate::redundancy::euler_rate_matrix`]).
+    /// ([`crate::control::redundancy::euler_rate_matrix`]).
     pub roll: f64,
     pub pitch: f64,
     pub euler_rate: Matrix3<f64>,
@@ -89,7 +89,7 @@ impl<const N: usize> Default for ControlDynamics<N> {
 }
 
 /// A vehicle pose error in the body frame and its exact time derivative (the SMC's e and ė
-/// for the vehicle, see [`crate::smc`]).
+/// for the vehicle, see [`crate::control::smc`]).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PoseError {
     pub position: Vector3<f64>,
@@ -169,7 +169,7 @@ impl<const J: usize> CfgRate<J> {
     }
 }
 
-/// The settings of [`crate::redundancy::ResolverConfig`] in fixed form.
+/// The settings of [`crate::control::redundancy::ResolverConfig`] in fixed form.
 #[derive(Clone, Debug)]
 struct Resolver<const N: usize, const M: usize, const J: usize> {
     kappa: f64,
@@ -366,7 +366,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
     }
 
     /// ζ_d at configuration `x` and time `t` (Eq. 18 with γ = γ_ext − s κ ∇J_p, DLS as in
-    /// [`crate::redundancy::RedundancyResolver::resolve_with`]).
+    /// [`crate::control::redundancy::RedundancyResolver::resolve_with`]).
     fn resolve(
         &mut self,
         model: &Model,

@@ -9,13 +9,18 @@
 //! The planner and the controller use the *nominal* model (no payload); the plant the true
 //! one.
 
+pub mod fixed;
+pub mod redundancy;
+pub mod smc;
+pub mod trajectory;
+
+use crate::control::redundancy::{ReferenceGenerator, ResolverConfig};
+use crate::control::smc::{SlidingModeController, SmcConfig, SmcOutput};
+use crate::control::trajectory::TipTrajectory;
 use crate::energy::EnergyMeter;
 use crate::error::{DynamicsError, ModelError};
 use crate::integrate::{Integrator, State, Stepper};
 use crate::model::Model;
-use crate::redundancy::{ReferenceGenerator, ResolverConfig};
-use crate::smc::{SlidingModeController, SmcConfig, SmcOutput};
-use crate::trajectory::TipTrajectory;
 use nalgebra::DVector;
 
 /// A failure of the control stack (never a panic).
@@ -96,7 +101,7 @@ pub struct LoopConfig {
 impl Default for LoopConfig {
     /// 1 ms control period (1 kHz, the rate of electric manipulator joint controllers) with
     /// one RK4 step (0.25 ms substeps change the paper runs by < 1e-13). The default SMC
-    /// rates ([`crate::smc::SmcTuning`]) need Δt ≤ 2 ms; at 5 ms they chatter. They are
+    /// rates ([`crate::control::smc::SmcTuning`]) need Δt ≤ 2 ms; at 5 ms they chatter. They are
     /// that high because the unknown 10 kg object must leave less than 1 cm at the tool:
     /// see `docs/paper-reproduction.md`.
     fn default() -> Self {
@@ -124,8 +129,8 @@ impl LoopConfig {
 }
 
 /// What an environment needs of its controller: the closed loop's steps and its outputs.
-/// [`ClosedLoop`] is the general implementation; [`crate::fixed::FixedLoop`] the
-/// fixed-size one for the common model sizes ([`crate::fixed::compile`] picks).
+/// [`ClosedLoop`] is the general implementation; [`crate::control::fixed::FixedLoop`] the
+/// fixed-size one for the common model sizes ([`crate::control::fixed::compile`] picks).
 pub trait Controller: Send + Sync + std::fmt::Debug {
     /// Start at plant state `state` (its configuration) and time `t0`.
     fn reset(

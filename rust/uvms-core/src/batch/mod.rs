@@ -12,16 +12,16 @@
 //! inner loop at `controller_dt` inside each control step; it plans and controls with the
 //! nominal model (it does not know the payload).
 
+use crate::control::redundancy::LimitBuffer;
+use crate::control::smc::{K2Rule, PayloadBound, SmcConfig, SmcTuning};
+use crate::control::trajectory::{rotation_vector, TimeScaling, TipTarget, TipTrajectory};
 use crate::control::{ClosedLoop, Controller, LoopConfig};
+use crate::dynamics::kinematics;
 use crate::energy::EnergyMeter;
+use crate::env::{self as task, ActionMode, TaskConfig, INFO_FIELDS};
 use crate::integrate::{Integrator, State, Stepper};
-use crate::kinematics;
 use crate::model::Model;
 use crate::paper::PaperSetup;
-use crate::redundancy::LimitBuffer;
-use crate::smc::{K2Rule, PayloadBound, SmcConfig, SmcTuning};
-use crate::task::{self, ActionMode, TaskConfig, INFO_FIELDS};
-use crate::trajectory::{rotation_vector, TimeScaling, TipTarget, TipTrajectory};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -137,7 +137,7 @@ struct Arrays {
     /// (N, k) thrusts applied in the last step, N.
     thrust: Vec<f64>,
     /// The paper's controller per environment (controller modes only): its fixed-size
-    /// form where the model's size is compiled ([`crate::fixed::compile`]). Boxed: a `None`
+    /// form where the model's size is compiled ([`crate::control::fixed::compile`]). Boxed: a `None`
     /// slot is one word, so the torque-mode step does not stride over it.
     controllers: Vec<Option<Box<dyn Controller>>>,
     meta: Vec<Meta>,
@@ -916,7 +916,7 @@ fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_
 fn controller(model: &Model, cfg: &TaskConfig) -> Result<Box<dyn Controller>, String> {
     let cl = controller_loop(model, cfg)?;
     let nominal = model.with_payload(0.0, 0.0).map_err(|e| e.to_string())?;
-    Ok(crate::fixed::compile(cl, &nominal))
+    Ok(crate::control::fixed::compile(cl, &nominal))
 }
 
 /// The general (dynamic-size) form of the batch's controller for `model` and `cfg`, which

@@ -1,8 +1,8 @@
 //! Per-thread scratch for dynamics and kinematics ([`Data`]), allocated once per model so
 //! that no evaluation on the stepping path allocates (Pinocchio's Model/Data split).
 
+use crate::dynamics::planar::PlanarData;
 use crate::model::Model;
-use crate::planar::PlanarData;
 use crate::spatial::Pose;
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 
@@ -33,7 +33,7 @@ pub struct Data {
     /// Cholesky workspace and right-hand side / solution (ndof).
     pub chol: DMatrix<f64>,
     pub rhs: DVector<f64>,
-    /// Scratch of the in-plane algorithms ([`crate::planar`]).
+    /// Scratch of the in-plane algorithms ([`crate::dynamics::planar`]).
     pub planar: PlanarData,
 }
 

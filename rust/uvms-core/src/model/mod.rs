@@ -5,11 +5,16 @@
 //! reduced to the *free* DOFs: ζ = [ν_free, q̇] (`ndof = nfree_vehicle + njoints`), with the
 //! vehicle's non-free body velocities held at zero.
 
+pub mod hydro;
+pub mod presets;
+pub mod spec;
+pub mod thrusters;
+
 use crate::error::ModelError;
-use crate::hydro::{cylinder_added_mass, Cylinder};
+use crate::model::hydro::{cylinder_added_mass, Cylinder};
+use crate::model::spec::ModelSpec;
+use crate::model::thrusters::{Thruster, Thrusters};
 use crate::spatial::{rigid_inertia, Pose};
-use crate::spec::ModelSpec;
-use crate::thrusters::{Thruster, Thrusters};
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 
 /// Names of the six vehicle DOFs, in ν order.
@@ -232,14 +237,14 @@ impl Model {
         Model::from_toml_str(&text, &source)
     }
 
-    /// A shipped preset by name (see [`crate::presets::PRESETS`]).
+    /// A shipped preset by name (see [`crate::model::presets::PRESETS`]).
     pub fn preset(name: &str) -> Result<Model, ModelError> {
-        let text = crate::presets::preset_text(name).ok_or_else(|| ModelError {
+        let text = crate::model::presets::preset_text(name).ok_or_else(|| ModelError {
             source_name: "presets".into(),
             key: name.into(),
             message: format!(
                 "unknown preset; available: {}",
-                crate::presets::PRESETS
+                crate::model::presets::PRESETS
                     .iter()
                     .map(|(n, _)| *n)
                     .collect::<Vec<_>>()

@@ -2,8 +2,11 @@
 
 /// (name, TOML text) of every shipped preset.
 pub const PRESETS: &[(&str, &str)] = &[
-    ("paper-planar", include_str!("../presets/paper-planar.toml")),
-    ("paper-6dof", include_str!("../presets/paper-6dof.toml")),
+    (
+        "paper-planar",
+        include_str!("../../presets/paper-planar.toml"),
+    ),
+    ("paper-6dof", include_str!("../../presets/paper-6dof.toml")),
 ];
 
 /// The TOML text of preset `name`, if it exists.

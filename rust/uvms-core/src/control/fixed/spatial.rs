@@ -1,15 +1,17 @@
 //! The general spatial backend of the fixed-size loop: the crate's kinematics
-//! ([`crate::kinematics`]), two-velocity RNEA ([`crate::smc::rnea_two_velocity`]) and CRBA
+//! ([`crate::dynamics::kinematics`]), two-velocity RNEA ([`crate::control::smc::rnea_two_velocity`]) and CRBA
 //! ([`crate::dynamics::crba`]), with their results copied into fixed-size matrices.
 
 use super::{Backend, ControlDynamics, PoseError, TaskKinematics, VehiclePose};
-use crate::data::Data;
+use crate::control::redundancy::{euler_rate_matrix, roll_pitch};
+use crate::control::smc::{
+    right_jacobian_inverse, rnea_two_velocity, RneaScratch, TwoVelocityTerms,
+};
+use crate::control::trajectory::{rotation_vector, TipTarget};
 use crate::dynamics;
-use crate::kinematics;
+use crate::dynamics::data::Data;
+use crate::dynamics::kinematics;
 use crate::model::Model;
-use crate::redundancy::{euler_rate_matrix, roll_pitch};
-use crate::smc::{right_jacobian_inverse, rnea_two_velocity, RneaScratch, TwoVelocityTerms};
-use crate::trajectory::{rotation_vector, TipTarget};
 use nalgebra::{SVector, Vector3};
 
 /// Spatial kinematics and dynamics on a model's [`Data`].
