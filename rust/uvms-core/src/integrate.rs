@@ -108,14 +108,16 @@ impl Integrator {
 }
 
 impl std::str::FromStr for Integrator {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = crate::error::UnknownName;
+    fn from_str(s: &str) -> Result<Self, crate::error::UnknownName> {
         match s {
             "rk4" => Ok(Self::Rk4),
             "dp5" => Ok(Self::Dp5),
             "semi_implicit_euler" | "euler" => Ok(Self::SemiImplicitEuler),
-            _ => Err(format!(
-                "unknown integrator `{s}`; expected `rk4`, `dp5` or `semi_implicit_euler`"
+            _ => Err(crate::error::UnknownName::new(
+                "integrator",
+                s,
+                "`rk4`, `dp5` or `semi_implicit_euler`",
             )),
         }
     }

@@ -134,6 +134,12 @@ fn rejects_non_finite_actions_without_changing_state() {
             },
         )
         .unwrap_err();
-    assert!(err.contains("[2, 1]") && err.contains("NaN"), "{err}");
+    let text = err.to_string();
+    assert!(text.contains("[2, 1]") && text.contains("NaN"), "{err}");
+    // Typed: the field is named.
+    assert!(
+        matches!(&err, uvms_core::error::TaskError::Invalid { field, .. } if field == "actions"),
+        "{err:?}"
+    );
     assert_eq!(b.env_state(2).0, before.0);
 }

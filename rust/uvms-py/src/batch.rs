@@ -2,6 +2,7 @@
 //! dict, and a step that writes into caller-preallocated numpy buffers with the GIL
 //! released.
 
+use crate::errors::Py;
 use crate::PyModel;
 use numpy::ndarray::Array3;
 use numpy::{
@@ -15,10 +16,6 @@ use uvms_core::batch::{Autoreset, Batch, StepBuffers, NINFO};
 use uvms_core::control::trajectory::TipTrajectory;
 use uvms_core::dynamics::kinematics;
 use uvms_core::env::{ActionMode, TaskConfig, INFO_FIELDS};
-
-fn err(e: String) -> PyErr {
-    PyValueError::new_err(e)
-}
 
 fn float(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
     if v.is_instance_of::<pyo3::types::PyBool>() {
@@ -149,7 +146,7 @@ fn task_config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<TaskConfig> {
                         type_name(&v)
                     ))
                 })?;
-                c.action_mode = s.parse::<ActionMode>().map_err(err)?;
+                c.action_mode = s.parse::<ActionMode>().py()?;
             }
             "residual_scale" => c.residual_scale = float(&key, &v)?,
             "nullspace_scale" => c.nullspace_scale = float(&key, &v)?,
@@ -191,9 +188,7 @@ fn task_config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<TaskConfig> {
                         type_name(&v)
                     ))
                 })?;
-                c.controller_index = s
-                    .parse()
-                    .map_err(|e: String| err(format!("controller_index: {e}")))?;
+                c.controller_index = s.parse().py_field("controller_index")?;
             }
             "limit_buffer_start" => c.limit_buffer_start = float(&key, &v)?,
             "limit_buffer_weight" => c.limit_buffer_weight = float(&key, &v)?,
@@ -205,7 +200,7 @@ fn task_config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<TaskConfig> {
             }
         }
     }
-    c.validate().map_err(err)?;
+    c.validate().py()?;
     Ok(c)
 }
 
@@ -281,8 +276,7 @@ impl PyBatch {
                 )))
             }
         };
-        let batch =
-            Batch::new(model.model.clone(), cfg, num_envs, num_threads, autoreset).map_err(err)?;
+        let batch = Batch::new(model.model.clone(), cfg, num_envs, num_threads, autoreset).py()?;
         Ok(Self { batch })
     }
 
@@ -388,7 +382,7 @@ impl PyBatch {
         let (o, i) = (obs.as_slice_mut()?, info.as_slice_mut()?);
         let batch = &mut self.batch;
         py.detach(|| batch.reset(&seeds, mask.as_deref(), o, i))
-            .map_err(err)
+            .py()
     }
 
     /// One batched step: `actions` (N, action_dim) float32; results are written into the
@@ -446,7 +440,7 @@ impl PyBatch {
             ended: e.as_slice_mut()?,
         };
         let batch = &mut self.batch;
-        py.detach(|| batch.step(acts, bufs)).map_err(err)
+        py.detach(|| batch.step(acts, bufs)).py()
     }
 
     /// State of environment `i`: (eta (6,), q (n,), zeta (ndof,), time s).
@@ -548,7 +542,7 @@ impl PyBatch {
         let mut o = writable("out", out)?;
         let o = o.as_slice_mut()?;
         let batch = &mut self.batch;
-        py.detach(|| batch.controller_actions(o)).map_err(err)
+        py.detach(|| batch.controller_actions(o)).py()
     }
 }
 

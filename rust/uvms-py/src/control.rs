@@ -1,6 +1,7 @@
 //! Bindings of the paper's algorithms (uvms-core `trajectory`, `redundancy`, `smc`,
 //! `energy`, `paper`): conversion and validation only. See `uvms_gym/_core.pyi`.
 
+use crate::errors::Py;
 use crate::{vec_arg, PyModel};
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3};
 use numpy::ndarray::{Array1, Array2};
@@ -16,7 +17,7 @@ use uvms_core::control::smc::{
     K2Rule, PayloadBound, SlidingModeController, SmcConfig, SmcOutput, SmcTuning,
 };
 use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
-use uvms_core::control::ControlError;
+
 use uvms_core::model::Model;
 use uvms_core::paper::{self, Method, PaperSetup, Simulation, Summary};
 use uvms_core::spatial::Pose;
@@ -24,10 +25,6 @@ use uvms_core::{dynamics::kinematics, Data, Integrator, State};
 
 type Arr1<'py> = Bound<'py, PyArray1<f64>>;
 type Arr2<'py> = Bound<'py, PyArray2<f64>>;
-
-fn ctl_err(e: ControlError) -> PyErr {
-    PyValueError::new_err(e.to_string())
-}
 
 fn vout<'py>(py: Python<'py>, v: &[f64]) -> Arr1<'py> {
     Array1::from_vec(v.to_vec()).into_pyarray(py)
@@ -142,7 +139,7 @@ fn weights_from(
         w3: [w3[0], w3[1]],
         limit_buffer: Default::default(),
     };
-    w.validate(model).map_err(ctl_err)?;
+    w.validate(model).py()?;
     Ok(w)
 }
 
@@ -158,8 +155,7 @@ pub(crate) struct PyTipTrajectory {
 }
 
 fn scaling_arg(s: &str) -> PyResult<TimeScaling> {
-    s.parse()
-        .map_err(|e: String| PyValueError::new_err(format!("scaling: {e}")))
+    s.parse().py_field("scaling")
 }
 
 #[pymethods]
@@ -198,7 +194,7 @@ impl PyTipTrajectory {
             scaling_arg(scaling)?,
         )
         .map(|traj| Self { traj })
-        .map_err(PyValueError::new_err)
+        .py()
     }
 
     /// Straight line that moves the tool by `delta_position` (earth frame, m) and turns it
@@ -231,7 +227,7 @@ impl PyTipTrajectory {
             scaling_arg(scaling)?,
         )
         .map(|traj| Self { traj })
-        .map_err(PyValueError::new_err)
+        .py()
     }
 
     /// The target at time `t`: dict of position (3,), rotation (3, 3), linear_velocity,
@@ -318,7 +314,7 @@ impl PyPerformanceIndex {
         let w = weights_from(&m, w1.unwrap_or(&one), w2, w3.unwrap_or(&zero2))?;
         Ok(Self {
             data: Data::new(&m),
-            index: PerformanceIndex::new(&m, w).map_err(ctl_err)?,
+            index: PerformanceIndex::new(&m, w).py()?,
             model: m,
         })
     }
@@ -431,7 +427,7 @@ impl PyResolver {
             kappa_ramp: 0.0,
         };
         Ok(Self {
-            resolver: RedundancyResolver::new(&m, cfg).map_err(ctl_err)?,
+            resolver: RedundancyResolver::new(&m, cfg).py()?,
             model: m,
             info: Default::default(),
         })
@@ -475,7 +471,7 @@ impl PyResolver {
                 gamma.as_deref(),
                 &mut z,
             )
-            .map_err(ctl_err)?;
+            .py()?;
         Ok(vout(py, &z))
     }
 
@@ -625,9 +621,7 @@ fn setup_from(model: &Model, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Pap
                 let r: String = v
                     .extract()
                     .map_err(|_| PyTypeError::new_err("k2_rule: expected a string"))?;
-                s.k2_rule = r
-                    .parse()
-                    .map_err(|e: String| PyValueError::new_err(format!("k2_rule: {e}")))?;
+                s.k2_rule = r.parse().py_field("k2_rule")?;
             }
             "control_dt" => s.loop_config.control_dt = num(&key, v)?,
             "physics_substeps" => {
@@ -639,9 +633,7 @@ fn setup_from(model: &Model, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Pap
                 let r: String = v
                     .extract()
                     .map_err(|_| PyTypeError::new_err("integrator: expected a string"))?;
-                s.loop_config.integrator = r
-                    .parse::<Integrator>()
-                    .map_err(|e| PyValueError::new_err(format!("integrator: {e}")))?;
+                s.loop_config.integrator = r.parse::<Integrator>().py_field("integrator")?;
             }
             "record_every" => {
                 s.record_every = v
@@ -756,8 +748,7 @@ fn setup_dict<'py>(py: Python<'py>, s: &PaperSetup) -> PyResult<Bound<'py, PyDic
 }
 
 fn method_arg(s: &str) -> PyResult<Method> {
-    s.parse()
-        .map_err(|e: String| PyValueError::new_err(format!("method: {e}")))
+    s.parse().py_field("method")
 }
 
 fn summary_dict<'py>(py: Python<'py>, s: &Summary) -> PyResult<Bound<'py, PyDict>> {
@@ -817,7 +808,7 @@ fn paper_setup<'py>(
     preset: &str,
     settings: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let model = Model::preset(preset).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let model = Model::preset(preset).py()?;
     let s = setup_from(&model, settings)?;
     setup_dict(py, &s)
 }
@@ -834,14 +825,11 @@ fn run_paper<'py>(
     preset: &str,
     settings: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
-    let sim = Simulation::from_number(simulation)
-        .map_err(|e| PyValueError::new_err(format!("simulation: {e}")))?;
+    let sim = Simulation::from_number(simulation).py_field("simulation")?;
     let m = method_arg(method)?;
-    let model = Model::preset(preset).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let model = Model::preset(preset).py()?;
     let setup = setup_from(&model, settings)?;
-    let r = py
-        .detach(|| paper::run(&model, sim, m, &setup))
-        .map_err(ctl_err)?;
+    let r = py.detach(|| paper::run(&model, sim, m, &setup)).py()?;
     let trace = PyDict::new(py);
     for (name, col) in r.trace.names.iter().zip(r.trace.columns.iter()) {
         trace.set_item(name, vout(py, col))?;
@@ -905,9 +893,7 @@ impl PySmc {
         }
         let m = model.model.clone();
         let n = m.ndof();
-        let rule: K2Rule = k2_rule
-            .parse()
-            .map_err(|e: String| PyValueError::new_err(format!("k2_rule: {e}")))?;
+        let rule: K2Rule = k2_rule.parse().py_field("k2_rule")?;
         let mut tuning = SmcTuning::for_control_period(control_dt);
         tuning.k2_margin = k2_margin;
         let mut cfg = SmcConfig::from_tuning(
@@ -919,7 +905,7 @@ impl PySmc {
                 volume: payload_volume_bound,
             },
         )
-        .map_err(ctl_err)?;
+        .py()?;
         let vec_n = |o: Option<&Bound<'_, PyAny>>, f: &str, what: &str, dst: &mut Vec<f64>| {
             if let Some(o) = o {
                 *dst = vec_arg(o, f, &[n], what)?;
@@ -937,7 +923,7 @@ impl PySmc {
         vec_n(k2, "k2", "constant K2 per DOF, N or N m", &mut cfg.k2)?;
         vec_n(phi_min, "phi_min", "Φ_min per DOF", &mut cfg.phi_min)?;
         Ok(Self {
-            smc: SlidingModeController::new(&m, cfg).map_err(ctl_err)?,
+            smc: SlidingModeController::new(&m, cfg).py()?,
             out: SmcOutput::new(&m),
             model: m,
         })
@@ -971,9 +957,7 @@ impl PySmc {
         d.zeta.copy_from_slice(&zeta_arg(m, zeta_d, "zeta_d")?);
         d.zeta_dot
             .copy_from_slice(&zeta_arg(m, zeta_dot_d, "zeta_dot_d")?);
-        self.smc
-            .compute(m, &st, &d, &mut self.out)
-            .map_err(ctl_err)?;
+        self.smc.compute(m, &st, &d, &mut self.out).py()?;
         smc_dict(py, &self.out)
     }
 
@@ -1025,11 +1009,10 @@ impl PyPaperController {
         let setup = setup_from(&nominal, settings)?;
         let m = method_arg(method)?;
         let smc = SmcConfig::from_tuning(&nominal, &setup.smc, setup.k2_rule, setup.payload_bound)
-            .map_err(ctl_err)?;
+            .py()?;
         Ok(Self {
-            reference: ReferenceGenerator::new(&nominal, setup.resolver(&nominal, m))
-                .map_err(ctl_err)?,
-            smc: SlidingModeController::new(&nominal, smc).map_err(ctl_err)?,
+            reference: ReferenceGenerator::new(&nominal, setup.resolver(&nominal, m)).py()?,
+            smc: SlidingModeController::new(&nominal, smc).py()?,
             out: SmcOutput::new(&nominal),
             traj: None,
             dt: setup.loop_config.control_dt,
@@ -1053,9 +1036,7 @@ impl PyPaperController {
             &vec![0.0; m.ndof()],
         );
         self.traj = Some(trajectory.traj);
-        self.reference
-            .reset(m, &st, &trajectory.traj, t0)
-            .map_err(ctl_err)
+        self.reference.reset(m, &st, &trajectory.traj, t0).py()
     }
 
     /// The command for plant state (eta, q, zeta) at the reference's current time; then
@@ -1080,9 +1061,9 @@ impl PyPaperController {
         );
         self.smc
             .compute(m, &st, &self.reference.reference.desired, &mut self.out)
-            .map_err(ctl_err)?;
+            .py()?;
         let d = smc_dict(py, &self.out)?;
-        self.reference.advance(m, &traj, self.dt).map_err(ctl_err)?;
+        self.reference.advance(m, &traj, self.dt).py()?;
         Ok(d)
     }
 

@@ -3,6 +3,9 @@
 
 mod batch;
 mod control;
+mod errors;
+
+use errors::Py;
 
 use nalgebra::{DMatrix, Matrix3};
 use numpy::ndarray::{Array1, Array2, Array3};
@@ -75,14 +78,6 @@ fn finite_out(what: &str, v: &[f64]) -> PyResult<()> {
 
 type Arr1<'py> = Bound<'py, PyArray1<f64>>;
 type Arr2<'py> = Bound<'py, PyArray2<f64>>;
-
-fn model_err(e: uvms_core::ModelError) -> PyErr {
-    PyValueError::new_err(e.to_string())
-}
-
-fn dyn_err(e: uvms_core::DynamicsError) -> PyErr {
-    PyValueError::new_err(e.to_string())
-}
 
 fn mat_out<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
     Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
@@ -174,24 +169,20 @@ impl PyModel {
     /// A shipped preset: "paper-planar" or "paper-6dof".
     #[staticmethod]
     fn preset(name: &str) -> PyResult<Self> {
-        Model::preset(name).map(Self::wrap).map_err(model_err)
+        Model::preset(name).map(Self::wrap).py()
     }
 
     /// Read a TOML model file.
     #[staticmethod]
     fn from_toml(path: std::path::PathBuf) -> PyResult<Self> {
-        Model::from_toml_file(&path)
-            .map(Self::wrap)
-            .map_err(model_err)
+        Model::from_toml_file(&path).map(Self::wrap).py()
     }
 
     /// Parse TOML model text; `source` names it in error messages.
     #[staticmethod]
     #[pyo3(signature = (text, source = "<string>"))]
     fn from_toml_str(text: &str, source: &str) -> PyResult<Self> {
-        Model::from_toml_str(text, source)
-            .map(Self::wrap)
-            .map_err(model_err)
+        Model::from_toml_str(text, source).map(Self::wrap).py()
     }
 
     fn to_toml(&self) -> String {
@@ -201,10 +192,7 @@ impl PyModel {
     /// A copy with a payload of `mass` kg and `volume` m³ at the end-effector.
     #[pyo3(signature = (mass, volume = 0.0))]
     fn with_payload(&self, mass: f64, volume: f64) -> PyResult<Self> {
-        self.model
-            .with_payload(mass, volume)
-            .map(Self::wrap)
-            .map_err(model_err)
+        self.model.with_payload(mass, volume).map(Self::wrap).py()
     }
 
     #[getter]
@@ -386,7 +374,7 @@ impl PyModel {
         )?;
         self.configure(&eta, &q);
         let mut out = vec![0.0; self.model.ndof()];
-        dynamics::forward(&self.model, &mut self.data, &zeta, &tau, &mut out).map_err(dyn_err)?;
+        dynamics::forward(&self.model, &mut self.data, &zeta, &tau, &mut out).py()?;
         Ok(vec_out(py, &out))
     }
 
@@ -573,14 +561,12 @@ impl PyModel {
             )));
         }
         let substeps = substeps as usize;
-        let scheme: Integrator = integrator
-            .parse()
-            .map_err(|e: String| PyValueError::new_err(format!("integrator: {e}")))?;
+        let scheme: Integrator = integrator.parse().py_field("integrator")?;
         let mut s = State::from_eta(&eta, &q, &zeta);
         let model = &self.model;
         let stepper = &mut self.stepper;
         py.detach(|| stepper.advance(model, &mut s, &tau, dt, substeps, scheme))
-            .map_err(dyn_err)?;
+            .py()?;
         let e = s.eta_for(&self.model);
         let eta_out: Vec<f64> = if full {
             e.to_vec()

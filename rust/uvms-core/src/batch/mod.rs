@@ -19,6 +19,7 @@ use crate::control::{ClosedLoop, Controller, LoopConfig};
 use crate::dynamics::kinematics;
 use crate::energy::EnergyMeter;
 use crate::env::{self as task, ActionMode, TaskConfig, INFO_FIELDS};
+use crate::error::{ControlError, TaskError};
 use crate::integrate::{Integrator, State, Stepper};
 use crate::model::Model;
 use crate::paper::PaperSetup;
@@ -401,16 +402,16 @@ impl Batch {
         num_envs: usize,
         num_threads: usize,
         autoreset: Autoreset,
-    ) -> Result<Batch, String> {
+    ) -> Result<Batch, TaskError> {
         cfg.validate()?;
         if num_envs == 0 {
-            return Err("num_envs: expected an integer >= 1".into());
+            return Err(TaskError::invalid("num_envs", "expected an integer >= 1"));
         }
         if model.njoints() == 0 || model.thrusters.is_empty() {
-            return Err(format!(
-                "model `{}`: the task needs an arm and thrusters",
-                model.spec.name
-            ));
+            return Err(TaskError::Model {
+                model: model.spec.name.clone(),
+                message: "the task needs an arm and thrusters".into(),
+            });
         }
 
         let threads = if num_threads == 0 {
@@ -421,11 +422,11 @@ impl Batch {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
-            .map_err(|e| format!("num_threads: {e}"))?;
+            .map_err(|e| TaskError::invalid("num_threads", e.to_string()))?;
         let (n, nd) = (model.njoints(), model.ndof());
         let action_dim = cfg.action_dim(&model);
         let controllers = if cfg.uses_controller() {
-            let c = controller(&model, &cfg).map_err(|e| format!("controller: {e}"))?;
+            let c = controller(&model, &cfg).map_err(TaskError::Controller)?;
             vec![Some(c); num_envs]
         } else {
             vec![None; num_envs]
@@ -547,16 +548,25 @@ impl Batch {
         mask: Option<&[bool]>,
         obs: &mut [f32],
         info: &mut [f64],
-    ) -> Result<(), String> {
+    ) -> Result<(), TaskError> {
         let n = self.num_envs();
         if !seeds.is_empty() && seeds.len() != n {
-            return Err(format!("seed: expected {n} seeds, got {}", seeds.len()));
+            return Err(TaskError::invalid(
+                "seed",
+                format!("expected {n} seeds, got {}", seeds.len()),
+            ));
         }
         if mask.is_some_and(|m| m.len() != n) {
-            return Err(format!("reset_mask: expected shape ({n},)"));
+            return Err(TaskError::invalid(
+                "reset_mask",
+                format!("expected shape ({n},)"),
+            ));
         }
         if obs.len() != n * self.obs_dim || info.len() != n * NINFO {
-            return Err("reset buffers have the wrong size".into());
+            return Err(TaskError::invalid(
+                "reset buffers",
+                format!("expected ({n}, {}) and ({n}, {NINFO})", self.obs_dim),
+            ));
         }
         let sh = Shared {
             cfg: &self.cfg,
@@ -604,21 +614,27 @@ impl Batch {
     /// Step every environment with `actions` ((N, action_dim), row-major, in [−1, 1];
     /// values outside are clipped). Fails, changing nothing, on a wrong size or a
     /// non-finite action.
-    pub fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), String> {
+    pub fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), TaskError> {
         let (n, na, od) = (self.num_envs(), self.action_dim, self.obs_dim);
         if actions.len() != n * na {
-            return Err(format!(
-                "actions: expected {} values ({n} x {na}), got {}",
-                n * na,
-                actions.len()
+            return Err(TaskError::invalid(
+                "actions",
+                format!(
+                    "expected {} values ({n} x {na}), got {}",
+                    n * na,
+                    actions.len()
+                ),
             ));
         }
         if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
-            return Err(format!(
-                "actions: element [{}, {}] is {} (actions must be finite)",
-                k / na,
-                k % na,
-                actions[k]
+            return Err(TaskError::invalid(
+                "actions",
+                format!(
+                    "element [{}, {}] is {} (actions must be finite)",
+                    k / na,
+                    k % na,
+                    actions[k]
+                ),
             ));
         }
         if out.obs.len() != n * od
@@ -630,7 +646,10 @@ impl Batch {
             || out.final_info.len() != n * NINFO
             || out.ended.len() != n
         {
-            return Err("step buffers have the wrong size".into());
+            return Err(TaskError::invalid(
+                "step buffers",
+                format!("expected ({n}, {od}), ({n},) and ({n}, {NINFO}) buffers"),
+            ));
         }
         let sh = Shared {
             cfg: &self.cfg,
@@ -751,22 +770,19 @@ impl Batch {
     /// The paper's controller's command at every environment's current state as `torque`
     /// mode actions ((N, action_dim) row-major, in [−1, 1]): thrusts over their limits and
     /// joint torques over theirs. Needs the controller (`controller` or a controller mode).
-    pub fn controller_actions(&mut self, out: &mut [f32]) -> Result<(), String> {
+    pub fn controller_actions(&mut self, out: &mut [f32]) -> Result<(), TaskError> {
         let (n, na) = (self.num_envs(), self.action_dim);
         if self.cfg.action_mode != ActionMode::Torque {
-            return Err(
-                "controller actions are torque-mode actions; in the residual and \
-                nullspace modes the controller already acts (use zero actions)"
-                    .into(),
-            );
+            return Err(TaskError::ControllerMode);
         }
         if !self.cfg.controller {
-            return Err(
-                "controller actions need the environments made with controller=True".into(),
-            );
+            return Err(TaskError::NeedsController);
         }
         if out.len() != n * na {
-            return Err(format!("out: expected {} values", n * na));
+            return Err(TaskError::invalid(
+                "out",
+                format!("expected {} values", n * na),
+            ));
         }
         let workers = &self.workers;
         let base = &self.base;
@@ -913,16 +929,16 @@ fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_
 /// of the task, at `controller_dt` (the default tuning; scaled by
 /// `SmcTuning::for_control_period` when `controller_dt` > 2 ms) — or, in `torque` mode with
 /// `controller`, at the control period itself.
-fn controller(model: &Model, cfg: &TaskConfig) -> Result<Box<dyn Controller>, String> {
+fn controller(model: &Model, cfg: &TaskConfig) -> Result<Box<dyn Controller>, ControlError> {
     let cl = controller_loop(model, cfg)?;
-    let nominal = model.with_payload(0.0, 0.0).map_err(|e| e.to_string())?;
+    let nominal = model.with_payload(0.0, 0.0)?;
     Ok(crate::control::fixed::compile(cl, &nominal))
 }
 
 /// The general (dynamic-size) form of the batch's controller for `model` and `cfg`, which
 /// the batch compiles to its fixed-size form where it can (the tests' reference).
-pub fn controller_loop(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, String> {
-    let nominal = model.with_payload(0.0, 0.0).map_err(|e| e.to_string())?;
+pub fn controller_loop(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, ControlError> {
+    let nominal = model.with_payload(0.0, 0.0)?;
     let setup = PaperSetup::new(&nominal);
     let dt = if cfg.action_mode == ActionMode::Torque {
         cfg.control_dt
@@ -938,8 +954,7 @@ pub fn controller_loop(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, St
         &SmcTuning::for_control_period(dt),
         K2Rule::Eq34Componentwise,
         bound,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let loop_config = LoopConfig {
         control_dt: dt,
         physics_substeps: cfg.controller_substeps,
@@ -952,8 +967,7 @@ pub fn controller_loop(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, St
             weight: cfg.limit_buffer_weight,
         };
     }
-    let mut cl =
-        ClosedLoop::new(model, &nominal, resolver, smc, loop_config).map_err(|e| e.to_string())?;
+    let mut cl = ClosedLoop::new(model, &nominal, resolver, smc, loop_config)?;
     // The batch reports no σ_min: skip its eigen-decomposition where the damping does not
     // need it (the same ζ_d; 1.7x the controller modes' steps/s).
     cl.reference.resolver.sigma_min_always = false;

@@ -18,75 +18,11 @@ use crate::control::redundancy::{ReferenceGenerator, ResolverConfig};
 use crate::control::smc::{SlidingModeController, SmcConfig, SmcOutput};
 use crate::control::trajectory::TipTrajectory;
 use crate::energy::EnergyMeter;
-use crate::error::{DynamicsError, ModelError};
+use crate::error::check_scalar;
+pub use crate::error::ControlError;
 use crate::integrate::{Integrator, State, Stepper};
 use crate::model::Model;
 use nalgebra::DVector;
-
-/// A failure of the control stack (never a panic).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ControlError {
-    /// A configuration value is not what it must be: `field` names it.
-    #[error("`{field}`: {message}")]
-    Config { field: String, message: String },
-    /// The damped task matrix J Jᵀ + λ² I could not be factorised (λ = 0 at a singularity).
-    #[error("the task Jacobian is singular and the damping is zero")]
-    Singular,
-    /// A plant or reference evaluation failed.
-    #[error(transparent)]
-    Dynamics(#[from] DynamicsError),
-    /// A model could not be built (e.g. the plant with its payload).
-    #[error(transparent)]
-    Model(#[from] ModelError),
-}
-
-impl ControlError {
-    pub fn config(field: impl Into<String>, message: impl Into<String>) -> Self {
-        ControlError::Config {
-            field: field.into(),
-            message: message.into(),
-        }
-    }
-}
-
-/// Check that `v` has `len` finite entries that satisfy `ok`; `what` says what they must be.
-pub(crate) fn check_vec(
-    field: &str,
-    v: &[f64],
-    len: usize,
-    ok: impl Fn(f64) -> bool,
-    what: &str,
-) -> Result<(), ControlError> {
-    if v.len() != len {
-        return Err(ControlError::config(
-            field,
-            format!("expected {len} values ({what}), got {}", v.len()),
-        ));
-    }
-    match v.iter().position(|x| !(x.is_finite() && ok(*x))) {
-        Some(i) => Err(ControlError::config(
-            field,
-            format!("element {i} is {}; expected {what}", v[i]),
-        )),
-        None => Ok(()),
-    }
-}
-
-pub(crate) fn check_scalar(
-    field: &str,
-    x: f64,
-    ok: impl Fn(f64) -> bool,
-    what: &str,
-) -> Result<(), ControlError> {
-    if x.is_finite() && ok(x) {
-        Ok(())
-    } else {
-        Err(ControlError::config(
-            field,
-            format!("got {x}; expected {what}"),
-        ))
-    }
-}
 
 /// Timing of the closed loop.
 #[derive(Clone, Copy, Debug, PartialEq)]

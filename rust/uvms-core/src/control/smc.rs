@@ -50,9 +50,9 @@
 //! * Actuators: τ_v → thrusts F = T⁺τ_v (Eq. 35), all scaled by one factor into their
 //!   limits (the wrench keeps its direction), τ_v,applied = T F; τ_m clipped to ±max_torque.
 
-use crate::control::{check_scalar, check_vec, ControlError};
 use crate::dynamics;
 use crate::dynamics::data::Data;
+use crate::error::{check_scalar, check_vec, ControlError};
 
 use crate::control::redundancy::DesiredState;
 use crate::dynamics::kinematics;
@@ -282,14 +282,16 @@ pub enum K2Rule {
 }
 
 impl std::str::FromStr for K2Rule {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = crate::error::UnknownName;
+    fn from_str(s: &str) -> Result<Self, crate::error::UnknownName> {
         match s {
             "constant" => Ok(Self::Constant),
             "eq34" => Ok(Self::Eq34),
             "eq34_componentwise" | "componentwise" => Ok(Self::Eq34Componentwise),
-            _ => Err(format!(
-                "unknown K2 rule `{s}`; expected `constant`, `eq34` or `eq34_componentwise`"
+            _ => Err(crate::error::UnknownName::new(
+                "K2 rule",
+                s,
+                "`constant`, `eq34` or `eq34_componentwise`",
             )),
         }
     }

@@ -8,6 +8,7 @@
 //! `R(t) = Exp(s(t) δ) R₀` with `δ = log(R₁ R₀ᵀ)` (rotation vector, |δ| < π), so that
 //! `ω(t) = ṡ(t) δ` and `ω̇(t) = s̈(t) δ` exactly. Sampling never allocates.
 
+use crate::error::ControlError;
 use crate::spatial::Pose;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
@@ -52,13 +53,15 @@ impl TimeScaling {
 }
 
 impl std::str::FromStr for TimeScaling {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = crate::error::UnknownName;
+    fn from_str(s: &str) -> Result<Self, crate::error::UnknownName> {
         match s {
             "cubic" => Ok(Self::Cubic),
             "quintic" => Ok(Self::Quintic),
-            _ => Err(format!(
-                "unknown time scaling `{s}`; expected `cubic` or `quintic`"
+            _ => Err(crate::error::UnknownName::new(
+                "time scaling",
+                s,
+                "`cubic` or `quintic`",
             )),
         }
     }
@@ -155,20 +158,25 @@ impl TipTrajectory {
         start_time: f64,
         duration: f64,
         scaling: TimeScaling,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ControlError> {
         if !(duration.is_finite() && duration > 0.0) {
-            return Err(format!(
-                "duration: expected a finite time > 0 s, got {duration}"
+            return Err(ControlError::config(
+                "duration",
+                format!("expected a finite time > 0 s, got {duration}"),
             ));
         }
         if !start_time.is_finite() {
-            return Err(format!(
-                "start_time: expected a finite time, got {start_time}"
+            return Err(ControlError::config(
+                "start_time",
+                format!("expected a finite time, got {start_time}"),
             ));
         }
         let rotation = rotation_vector(&(end.rot * start.rot.transpose()));
         if rotation.norm() > std::f64::consts::PI - 1e-9 {
-            return Err("end rotation: a half turn from the start has no unique axis".into());
+            return Err(ControlError::config(
+                "end rotation",
+                "a half turn from the start has no unique axis",
+            ));
         }
         Ok(TipTrajectory::Line {
             start,
@@ -189,7 +197,7 @@ impl TipTrajectory {
         start_time: f64,
         duration: f64,
         scaling: TimeScaling,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ControlError> {
         let end = Pose::new(
             rotation_exp(&delta_rotation) * start.rot,
             start.pos + delta_position,

@@ -6,6 +6,7 @@
 //! Everything here is per environment and allocation-free; [`crate::batch`] runs it for N
 //! environments in parallel.
 
+use crate::error::TaskError;
 use crate::model::{Model, Variation};
 use crate::paper::Method;
 use nalgebra::Vector3;
@@ -25,14 +26,16 @@ pub enum ActionMode {
 }
 
 impl std::str::FromStr for ActionMode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = crate::error::UnknownName;
+    fn from_str(s: &str) -> Result<Self, crate::error::UnknownName> {
         match s {
             "torque" => Ok(Self::Torque),
             "residual" => Ok(Self::Residual),
             "nullspace" => Ok(Self::Nullspace),
-            _ => Err(format!(
-                "unknown action_mode `{s}`; expected \"torque\", \"residual\" or \"nullspace\""
+            _ => Err(crate::error::UnknownName::new(
+                "action_mode",
+                s,
+                "\"torque\", \"residual\" or \"nullspace\"",
             )),
         }
     }
@@ -174,33 +177,40 @@ impl Default for TaskConfig {
 
 impl TaskConfig {
     /// Check every setting; the message names the field and the expected form.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), TaskError> {
         let pos = |name: &str, x: f64| {
             if x.is_finite() && x > 0.0 {
                 Ok(())
             } else {
-                Err(format!("{name}: expected a finite number > 0, got {x}"))
+                Err(TaskError::invalid(
+                    name,
+                    format!("expected a finite number > 0, got {x}"),
+                ))
             }
         };
         let nonneg = |name: &str, x: f64| {
             if x.is_finite() && x >= 0.0 {
                 Ok(())
             } else {
-                Err(format!("{name}: expected a finite number >= 0, got {x}"))
+                Err(TaskError::invalid(
+                    name,
+                    format!("expected a finite number >= 0, got {x}"),
+                ))
             }
         };
         let range = |name: &str, r: [f64; 2]| {
             if r[0].is_finite() && r[1].is_finite() && r[0] <= r[1] {
                 Ok(())
             } else {
-                Err(format!(
-                    "{name}: expected [low, high] with low <= high, got {r:?}"
+                Err(TaskError::invalid(
+                    name,
+                    format!("expected [low, high] with low <= high, got {r:?}"),
                 ))
             }
         };
         pos("control_dt", self.control_dt)?;
         if self.substeps == 0 {
-            return Err("substeps: expected an integer >= 1".into());
+            return Err(TaskError::invalid("substeps", "expected an integer >= 1"));
         }
         pos("episode_seconds", self.episode_seconds)?;
         range("dx_range", self.dx_range)?;
@@ -210,9 +220,12 @@ impl TaskConfig {
         range("duration_range", self.duration_range)?;
         pos("duration_range[0]", self.duration_range[0])?;
         if !(self.start_joint_fraction >= 0.0 && self.start_joint_fraction < 1.0) {
-            return Err(format!(
-                "start_joint_fraction: expected a number in [0, 1), got {}",
-                self.start_joint_fraction
+            return Err(TaskError::invalid(
+                "start_joint_fraction",
+                format!(
+                    "expected a number in [0, 1), got {}",
+                    self.start_joint_fraction
+                ),
             ));
         }
         range("payload_range", self.payload_range)?;
@@ -233,9 +246,10 @@ impl TaskConfig {
             nonneg(n, w)?;
         }
         if self.weight_sum() <= 0.0 {
-            return Err(
-                "w_track, w_energy, w_att, w_jl, w_rm: expected at least one weight > 0".into(),
-            );
+            return Err(TaskError::invalid(
+                "w_track, w_energy, w_att, w_jl, w_rm",
+                "expected at least one weight > 0",
+            ));
         }
         pos("track_scale", self.track_scale)?;
         if let Some(p) = self.power_scale {
@@ -243,9 +257,9 @@ impl TaskConfig {
         }
         pos("attitude_scale", self.attitude_scale)?;
         if !(self.jl_buffer >= 0.0 && self.jl_buffer < 1.0) {
-            return Err(format!(
-                "jl_buffer: expected a number in [0, 1), got {}",
-                self.jl_buffer
+            return Err(TaskError::invalid(
+                "jl_buffer",
+                format!("expected a number in [0, 1), got {}", self.jl_buffer),
             ));
         }
         pos("rm_scale", self.rm_scale)?;
@@ -255,19 +269,28 @@ impl TaskConfig {
         pos("max_speed", self.max_speed)?;
         pos("controller_dt", self.controller_dt)?;
         if self.controller_substeps == 0 {
-            return Err("controller_substeps: expected an integer >= 1".into());
+            return Err(TaskError::invalid(
+                "controller_substeps",
+                "expected an integer >= 1",
+            ));
         }
         if !(self.limit_buffer_start >= 0.0 && self.limit_buffer_start < 1.0) {
-            return Err(format!(
-                "limit_buffer_start: expected a number in [0, 1), got {}",
-                self.limit_buffer_start
+            return Err(TaskError::invalid(
+                "limit_buffer_start",
+                format!(
+                    "expected a number in [0, 1), got {}",
+                    self.limit_buffer_start
+                ),
             ));
         }
         nonneg("limit_buffer_weight", self.limit_buffer_weight)?;
         let inner = self.control_dt / self.controller_dt;
         if (inner - inner.round()).abs() > 1e-9 * inner || inner.round() < 1.0 {
-            return Err(format!(
-                "controller_dt: expected control_dt / controller_dt to be a whole number >= 1, got {inner}"
+            return Err(TaskError::invalid(
+                "controller_dt",
+                format!(
+                    "expected control_dt / controller_dt to be a whole number >= 1, got {inner}"
+                ),
             ));
         }
         Ok(())

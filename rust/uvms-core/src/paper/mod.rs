@@ -67,15 +67,17 @@ impl Method {
 }
 
 impl std::str::FromStr for Method {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = crate::error::UnknownName;
+    fn from_str(s: &str) -> Result<Self, crate::error::UnknownName> {
         match s {
             "ik" | "inverse_kinematics" => Ok(Method::InverseKinematics),
             "han" => Ok(Method::Han),
             "proposed" => Ok(Method::Proposed),
             "proposed_h" | "proposed_horizontal" => Ok(Method::ProposedHorizontal),
-            _ => Err(format!(
-                "unknown method `{s}`; expected `ik`, `han`, `proposed` or `proposed_h`"
+            _ => Err(crate::error::UnknownName::new(
+                "method",
+                s,
+                "`ik`, `han`, `proposed` or `proposed_h`",
             )),
         }
     }
@@ -98,11 +100,15 @@ impl Simulation {
         }
     }
 
-    pub fn from_number(n: u32) -> Result<Self, String> {
+    pub fn from_number(n: u32) -> Result<Self, crate::error::UnknownName> {
         match n {
             1 => Ok(Simulation::HoldTip),
             2 => Ok(Simulation::Track),
-            _ => Err(format!("unknown simulation {n}; expected 1 or 2")),
+            _ => Err(crate::error::UnknownName::new(
+                "simulation",
+                &n.to_string(),
+                "1 or 2",
+            )),
         }
     }
 }
@@ -407,8 +413,7 @@ pub fn scenario(
                 0.0,
                 setup.track_move_time,
                 setup.track_scaling,
-            )
-            .map_err(|m| ControlError::config("track", m))?,
+            )?,
             setup.track_duration,
         ),
     };

@@ -28,10 +28,10 @@
 //!   map). Hence, in the null space, dJ_p/dt = −κ gᵀ (I − J⁺J) g ≤ 0.
 
 use crate::control::trajectory::{rotation_vector, TipTarget, TipTrajectory};
-use crate::control::{check_scalar, check_vec, ControlError};
 use crate::dynamics::data::Data;
 use crate::dynamics::expand;
 use crate::dynamics::kinematics;
+use crate::error::{check_scalar, check_vec, ControlError};
 use crate::integrate::State;
 use crate::model::Model;
 use crate::spatial::Pose;
