@@ -698,7 +698,7 @@ fn joint_friction() {
         e_prev = e;
     }
 
-    let mut scratch = uvms_core::control::smc::RneaScratch::new(&model);
+    let mut scratch = uvms_core::dynamics::two_velocity::RneaScratch::new(&model);
     let s = random_state(&model, &mut rng);
     configure(&model, &mut data, &s);
     let acc = rng.vec(model.ndof(), 1.0);
@@ -711,14 +711,14 @@ fn joint_friction() {
         Terms::ALL,
         &mut a,
     );
-    uvms_core::control::smc::rnea_two_velocity(
+    uvms_core::dynamics::two_velocity::rnea_two_velocity(
         &model,
         &data,
         &mut scratch,
         s.zeta.as_slice(),
         s.zeta.as_slice(),
         &acc,
-        uvms_core::control::smc::TwoVelocityTerms::ALL,
+        uvms_core::dynamics::two_velocity::TwoVelocityTerms::ALL,
         &mut b2,
     );
     for k in 0..model.ndof() {

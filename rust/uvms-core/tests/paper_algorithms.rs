@@ -8,10 +8,10 @@ use uvms_core::control::redundancy::{
     center_jacobians, IndexWeights, LimitBuffer, PerformanceIndex, RedundancyResolver,
     ReferenceGenerator, ResolverConfig,
 };
-use uvms_core::control::smc::{
+use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
+use uvms_core::dynamics::two_velocity::{
     drag_two_velocity, rnea_two_velocity, RneaScratch, TwoVelocityTerms,
 };
-use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
 use uvms_core::dynamics::{self, Terms};
 use uvms_core::model::hydro::cylinder_drag;
 use uvms_core::{dynamics::kinematics, Data, Model, State};

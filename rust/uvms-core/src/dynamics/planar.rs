@@ -563,7 +563,7 @@ pub struct TwoVelocityOut<'a> {
 }
 
 /// The in-plane two-velocity inverse dynamics of the sliding-mode controller: the planar
-/// case of [`crate::control::smc::rnea_two_velocity`] with every term, for actual ζ, reference ζ_r
+/// case of [`crate::dynamics::two_velocity::rnea_two_velocity`] with every term, for actual ζ, reference ζ_r
 /// and ζ̇_r (ndof each), on the in-plane poses in `data.planar` (after [`update`]).
 pub fn rnea_two_velocity(
     model: &Model,

@@ -1,16 +1,15 @@
 //! The general spatial backend of the fixed-size loop: the crate's kinematics
-//! ([`crate::dynamics::kinematics`]), two-velocity RNEA ([`crate::control::smc::rnea_two_velocity`]) and CRBA
+//! ([`crate::dynamics::kinematics`]), two-velocity RNEA ([`crate::dynamics::two_velocity::rnea_two_velocity`]) and CRBA
 //! ([`crate::dynamics::crba`]), with their results copied into fixed-size matrices.
 
 use super::{Backend, ControlDynamics, PoseError, TaskKinematics, VehiclePose};
 use crate::control::redundancy::{euler_rate_matrix, roll_pitch};
-use crate::control::smc::{
-    right_jacobian_inverse, rnea_two_velocity, RneaScratch, TwoVelocityTerms,
-};
+use crate::control::smc::right_jacobian_inverse;
 use crate::control::trajectory::{rotation_vector, TipTarget};
 use crate::dynamics;
 use crate::dynamics::data::Data;
 use crate::dynamics::kinematics;
+use crate::dynamics::two_velocity::{rnea_two_velocity, RneaScratch, TwoVelocityTerms};
 use crate::model::Model;
 use nalgebra::{SVector, Vector3};
 
