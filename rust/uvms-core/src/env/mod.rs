@@ -6,6 +6,8 @@
 //! Everything here is per environment and allocation-free; [`crate::batch`] runs it for N
 //! environments in parallel.
 
+pub mod step;
+
 use crate::error::TaskError;
 use crate::model::{Model, Variation};
 use crate::paper::Method;

@@ -1,0 +1,231 @@
+//! The batch's storage: the per-environment arrays (structure of arrays), their views, and
+//! contiguous runs of environments with their output rows (what one thread steps).
+
+use crate::control::Controller;
+use crate::model::Model;
+use rayon::prelude::*;
+
+use super::*;
+
+/// Row lengths of the per-environment arrays: (joints n, DOFs nd, actions na, thrusters
+/// nt, observation od).
+pub(crate) type Dims = (usize, usize, usize, usize, usize);
+use crate::env::step::*;
+/// The per-environment arrays (structure of arrays).
+pub(crate) struct Arrays {
+    pub(crate) models: Vec<Model>,
+    /// (N, 3) positions, (N, 4) attitude quaternions [w, x, y, z], (N, n) joints,
+    /// (N, ndof) velocities, (N, action_dim) previous actions.
+    pub(crate) pos: Vec<f64>,
+    pub(crate) att: Vec<f64>,
+    pub(crate) q: Vec<f64>,
+    pub(crate) zeta: Vec<f64>,
+    pub(crate) prev_action: Vec<f64>,
+    /// (N, k) thrusts applied in the last step, N.
+    pub(crate) thrust: Vec<f64>,
+    /// The paper's controller per environment (controller modes only): its fixed-size
+    /// form where the model's size is compiled ([`crate::control::fixed::compile`]). Boxed: a `None`
+    /// slot is one word, so the torque-mode step does not stride over it.
+    pub(crate) controllers: Vec<Option<Box<dyn Controller>>>,
+    pub(crate) meta: Vec<Meta>,
+}
+
+impl Arrays {
+    /// Parallel mutable views, one per environment (no allocation).
+    pub(crate) fn views(
+        &mut self,
+        n: usize,
+        nd: usize,
+        na: usize,
+        nt: usize,
+    ) -> impl IndexedParallelIterator<Item = EnvMut<'_>> {
+        (
+            self.models.par_iter_mut(),
+            self.pos.par_chunks_mut(3),
+            self.att.par_chunks_mut(4),
+            self.q.par_chunks_mut(n),
+            self.zeta.par_chunks_mut(nd),
+            self.prev_action.par_chunks_mut(na),
+            self.thrust.par_chunks_mut(nt),
+            self.controllers.par_iter_mut(),
+            self.meta.par_iter_mut(),
+        )
+            .into_par_iter()
+            .map(
+                |(model, pos, att, q, zeta, prev_action, thrust, controller, meta)| EnvMut {
+                    model,
+                    slots: Slots {
+                        pos,
+                        att,
+                        q,
+                        zeta,
+                        prev_action,
+                        thrust,
+                        controller,
+                        meta,
+                    },
+                },
+            )
+    }
+}
+
+/// A contiguous run of environments: their slices of every array, their actions and
+/// their output rows. One thread steps a chunk with one sequential loop.
+pub(crate) struct Chunk<'a> {
+    pub(crate) models: &'a mut [Model],
+    pub(crate) pos: &'a mut [f64],
+    pub(crate) att: &'a mut [f64],
+    pub(crate) q: &'a mut [f64],
+    pub(crate) zeta: &'a mut [f64],
+    pub(crate) prev_action: &'a mut [f64],
+    pub(crate) thrust: &'a mut [f64],
+    pub(crate) controllers: &'a mut [Option<Box<dyn Controller>>],
+    pub(crate) meta: &'a mut [Meta],
+    pub(crate) actions: &'a [f32],
+    pub(crate) out: StepBuffers<'a>,
+}
+
+impl<'a> Chunk<'a> {
+    /// The first `k` environments and the rest (`dims` as in [`Chunk::step`]).
+    pub(crate) fn split_at(self, k: usize, dims: Dims) -> (Self, Self) {
+        let (n, nd, na, nt, od) = dims;
+        let k = k.min(self.models.len());
+        let (models, models1) = self.models.split_at_mut(k);
+        let (pos, pos1) = self.pos.split_at_mut(3 * k);
+        let (att, att1) = self.att.split_at_mut(4 * k);
+        let (q, q1) = self.q.split_at_mut(n * k);
+        let (zeta, zeta1) = self.zeta.split_at_mut(nd * k);
+        let (prev_action, prev_action1) = self.prev_action.split_at_mut(na * k);
+        let (thrust, thrust1) = self.thrust.split_at_mut(nt * k);
+        let (controllers, controllers1) = self.controllers.split_at_mut(k);
+        let (meta, meta1) = self.meta.split_at_mut(k);
+        let (actions, actions1) = self.actions.split_at(na * k);
+        let (o0, o1) = self.out.split_at(k, od);
+        let head = Chunk {
+            models,
+            pos,
+            att,
+            q,
+            zeta,
+            prev_action,
+            thrust,
+            controllers,
+            meta,
+            actions,
+            out: o0,
+        };
+        let tail = Chunk {
+            models: models1,
+            pos: pos1,
+            att: att1,
+            q: q1,
+            zeta: zeta1,
+            prev_action: prev_action1,
+            thrust: thrust1,
+            controllers: controllers1,
+            meta: meta1,
+            actions: actions1,
+            out: o1,
+        };
+        (head, tail)
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.models.len()
+    }
+
+    /// Step every environment of the chunk with worker scratch `w`.
+    pub(crate) fn step(self, sh: &Shared<'_>, w: &mut Worker, dims: Dims) {
+        let (n, nd, na, nt, od) = dims;
+        let envs = self
+            .models
+            .iter_mut()
+            .zip(self.pos.chunks_mut(3))
+            .zip(self.att.chunks_mut(4))
+            .zip(self.q.chunks_mut(n))
+            .zip(self.zeta.chunks_mut(nd))
+            .zip(self.prev_action.chunks_mut(na))
+            .zip(self.thrust.chunks_mut(nt))
+            .zip(self.controllers.iter_mut())
+            .zip(self.meta.iter_mut());
+        let o = self.out;
+        let rows = o
+            .obs
+            .chunks_mut(od)
+            .zip(o.reward.iter_mut())
+            .zip(o.terminated.iter_mut())
+            .zip(o.truncated.iter_mut())
+            .zip(o.info.chunks_mut(NINFO))
+            .zip(o.final_obs.chunks_mut(od))
+            .zip(o.final_info.chunks_mut(NINFO))
+            .zip(o.ended.iter_mut());
+        for ((env, act), row) in envs.zip(self.actions.chunks(na)).zip(rows) {
+            let ((((((((model, pos), att), q), zeta), prev_action), thrust), controller), meta) =
+                env;
+            let mut env = EnvMut {
+                model,
+                slots: Slots {
+                    pos,
+                    att,
+                    q,
+                    zeta,
+                    prev_action,
+                    thrust,
+                    controller,
+                    meta,
+                },
+            };
+            let (
+                ((((((obs, reward), terminated), truncated), info), final_obs), final_info),
+                ended,
+            ) = row;
+            let mut row = RowOut {
+                obs,
+                reward,
+                terminated,
+                truncated,
+                info,
+                final_obs,
+                final_info,
+                ended,
+            };
+            step_env(sh, w, &mut env, act, &mut row);
+        }
+    }
+}
+
+impl<'a> StepBuffers<'a> {
+    /// The rows of the first `k` environments and the rest (`od` = obs_dim).
+    pub(crate) fn split_at(self, k: usize, od: usize) -> (Self, Self) {
+        let (obs, obs1) = self.obs.split_at_mut(od * k);
+        let (reward, reward1) = self.reward.split_at_mut(k);
+        let (terminated, terminated1) = self.terminated.split_at_mut(k);
+        let (truncated, truncated1) = self.truncated.split_at_mut(k);
+        let (info, info1) = self.info.split_at_mut(NINFO * k);
+        let (final_obs, final_obs1) = self.final_obs.split_at_mut(od * k);
+        let (final_info, final_info1) = self.final_info.split_at_mut(NINFO * k);
+        let (ended, ended1) = self.ended.split_at_mut(k);
+        (
+            StepBuffers {
+                obs,
+                reward,
+                terminated,
+                truncated,
+                info,
+                final_obs,
+                final_info,
+                ended,
+            },
+            StepBuffers {
+                obs: obs1,
+                reward: reward1,
+                terminated: terminated1,
+                truncated: truncated1,
+                info: info1,
+                final_obs: final_obs1,
+                final_info: final_info1,
+                ended: ended1,
+            },
+        )
+    }
+}

@@ -1,0 +1,582 @@
+//! One environment of the task: its episode bookkeeping, its view of the batch's arrays,
+//! the per-thread scratch that steps it, and reset, step, observe and reward — what
+//! [`crate::batch`] runs for every environment (it owns the storage and the threads).
+//!
+//! Determinism: an environment draws only from its own random stream and reads no other
+//! environment, so its trajectory does not depend on the batch size or thread count. A
+//! diverging environment is restored to its last finite state, flagged `diverged` and
+//! terminated; the others go on.
+
+use crate::control::trajectory::{rotation_vector, TimeScaling, TipTarget, TipTrajectory};
+use crate::control::Controller;
+use crate::dynamics::kinematics;
+use crate::energy::EnergyMeter;
+use crate::env::{self as task, ActionMode, TaskConfig};
+use crate::integrate::{Integrator, State, Stepper};
+use crate::model::Model;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use rand_pcg::Pcg64Mcg;
+
+use crate::batch::Autoreset;
+/// Per-environment bookkeeping (small, not numeric state).
+#[derive(Clone, Debug)]
+pub(crate) struct Meta {
+    pub(crate) time: f64,
+    pub(crate) steps: u64,
+    pub(crate) line: TipTrajectory,
+    pub(crate) rng: Pcg64Mcg,
+    pub(crate) needs_reset: bool,
+    pub(crate) payload: f64,
+}
+
+/// Read-only context of a step, shared by every environment.
+pub(crate) struct Shared<'a> {
+    pub(crate) cfg: &'a TaskConfig,
+    /// The nominal model (no random payload or variation).
+    pub(crate) base: &'a Model,
+    pub(crate) autoreset: Autoreset,
+    /// Observation bounds: every emitted observation is clipped into them.
+    pub(crate) obs_low: &'a [f32],
+    pub(crate) obs_high: &'a [f32],
+    /// P_s of the energy term, W ([`TaskConfig::power_scale`] or the model's default).
+    pub(crate) power_scale: f64,
+}
+
+/// Per-thread scratch: stepping allocates nothing.
+pub(crate) struct Worker {
+    pub(crate) stepper: Stepper,
+    pub(crate) state: State,
+    pub(crate) backup: State,
+    pub(crate) tau: Vec<f64>,
+    pub(crate) thrust: Vec<f64>,
+    pub(crate) tau_v: Vec<f64>,
+    pub(crate) qdot0: Vec<f64>,
+    /// The environment's action of the step before (clipped), for the null-space hold.
+    pub(crate) last_action: Vec<f64>,
+}
+
+impl Worker {
+    pub(crate) fn new(model: &Model) -> Self {
+        Self {
+            stepper: Stepper::new(model),
+            state: State::zeros(model),
+            backup: State::zeros(model),
+            tau: vec![0.0; model.ndof()],
+            thrust: vec![0.0; model.thrusters.len()],
+            tau_v: vec![0.0; model.nfree_vehicle()],
+            qdot0: vec![0.0; model.njoints()],
+            last_action: vec![0.0; model.ndof().max(model.thrusters.len() + model.njoints())],
+        }
+    }
+}
+
+/// Mutable views of one environment's model and state slots in the batch arrays.
+pub(crate) struct EnvMut<'a> {
+    pub(crate) model: &'a mut Model,
+    pub(crate) slots: Slots<'a>,
+}
+
+pub(crate) struct Slots<'a> {
+    pub(crate) pos: &'a mut [f64],
+    pub(crate) att: &'a mut [f64],
+    pub(crate) q: &'a mut [f64],
+    pub(crate) zeta: &'a mut [f64],
+    pub(crate) prev_action: &'a mut [f64],
+    pub(crate) thrust: &'a mut [f64],
+    pub(crate) controller: &'a mut Option<Box<dyn Controller>>,
+    pub(crate) meta: &'a mut Meta,
+}
+
+/// Output rows of one environment.
+pub(crate) struct RowOut<'a> {
+    pub(crate) obs: &'a mut [f32],
+    pub(crate) reward: &'a mut f64,
+    pub(crate) terminated: &'a mut bool,
+    pub(crate) truncated: &'a mut bool,
+    pub(crate) info: &'a mut [f64],
+    pub(crate) final_obs: &'a mut [f32],
+    pub(crate) final_info: &'a mut [f64],
+    pub(crate) ended: &'a mut bool,
+}
+
+pub(crate) fn load(w: &mut Worker, env: &Slots<'_>) {
+    w.state.position = Vector3::from_column_slice(env.pos);
+    let a = &env.att;
+    w.state.attitude = UnitQuaternion::new_unchecked(Quaternion::new(a[0], a[1], a[2], a[3]));
+    w.state.q.copy_from_slice(env.q);
+    w.state.zeta.copy_from_slice(env.zeta);
+}
+
+pub(crate) fn store(w: &Worker, env: &mut Slots<'_>) {
+    env.pos.copy_from_slice(w.state.position.as_slice());
+    let c = w.state.attitude.quaternion();
+    env.att.copy_from_slice(&[c.w, c.i, c.j, c.k]);
+    env.q.copy_from_slice(w.state.q.as_slice());
+    env.zeta.copy_from_slice(w.state.zeta.as_slice());
+}
+
+/// New episode: draw, vary the model, start level at rest at the origin, build the line.
+pub(crate) fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_>) {
+    let draw = task::draw_episode(cfg, base, &mut env.slots.meta.rng, env.slots.q);
+    env.model.apply_variation(base, &draw.variation);
+    env.slots.pos.fill(0.0);
+    env.slots.att.copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+    env.slots.zeta.fill(0.0);
+    env.slots.prev_action.fill(0.0);
+    env.slots.thrust.fill(0.0);
+    load(w, &env.slots);
+    let rot = w.state.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(
+        env.model,
+        &mut w.stepper.data,
+        &w.state.position,
+        &rot,
+        env.slots.q,
+    );
+    let start = kinematics::end_effector(env.model, &w.stepper.data);
+    let turn = Vector3::new(0.0, draw.dpitch, 0.0);
+    env.slots.meta.line =
+        TipTrajectory::line_by(start, draw.dp, turn, 0.0, draw.duration, TimeScaling::Cubic)
+            .unwrap_or(TipTrajectory::hold(start));
+    env.slots.meta.time = 0.0;
+    env.slots.meta.steps = 0;
+    env.slots.meta.payload = draw.variation.payload_mass;
+    env.slots.meta.needs_reset = false;
+    if let Some(cl) = env.slots.controller.as_mut() {
+        // A new episode: no null-space action yet (γ of the last episode must not leak).
+        w.tau.fill(0.0);
+        cl.set_gamma(&w.tau);
+        // The reference starts at the plant's start (at rest); a failure here can only come
+        // from a degenerate model and leaves the controller idle (its output zero).
+        if cl.reset(base, &w.state, &env.slots.meta.line, 0.0).is_err() {
+            cl.actuators_mut().1.fill(0.0);
+        }
+    }
+}
+
+/// Scale a clipped action in [−1, 1] to thrusts (N) and joint torques (N·m).
+pub(crate) fn scale_action(model: &Model, act: &[f32], thrust: &mut [f64], tau_m: &mut [f64]) {
+    let k = thrust.len();
+    for (j, (f, t)) in thrust
+        .iter_mut()
+        .zip(model.thrusters.list.iter())
+        .enumerate()
+    {
+        let a = (act[j] as f64).clamp(-1.0, 1.0);
+        *f = if a >= 0.0 {
+            a * t.max_thrust
+        } else {
+            -a * t.min_thrust
+        };
+    }
+    for (i, (tm, j)) in tau_m.iter_mut().zip(model.joints.iter()).enumerate() {
+        *tm = (act[k + i] as f64).clamp(-1.0, 1.0) * j.max_torque;
+    }
+}
+
+pub(crate) fn step_env(
+    sh: &Shared<'_>,
+    w: &mut Worker,
+    env: &mut EnvMut<'_>,
+    act: &[f32],
+    row: &mut RowOut<'_>,
+) {
+    let cfg = sh.cfg;
+    *row.ended = false;
+    if env.slots.meta.needs_reset {
+        reset_env(cfg, sh.base, w, env);
+        observe(
+            sh,
+            w,
+            env,
+            row.obs,
+            row.info,
+            Energy::default(),
+            Flags::default(),
+        );
+        *row.reward = 0.0;
+        *row.terminated = false;
+        *row.truncated = false;
+        return;
+    }
+    load(w, &env.slots);
+    let na = env.slots.prev_action.len();
+    w.last_action[..na].copy_from_slice(env.slots.prev_action);
+    for (p, a) in env.slots.prev_action.iter_mut().zip(act) {
+        *p = (*a as f64).clamp(-1.0, 1.0);
+    }
+    w.backup.copy_from(&w.state);
+    let model: &Model = &*env.model;
+    let line = env.slots.meta.line;
+    let (integrated, energy) = match env.slots.controller.as_mut() {
+        Some(cl) if cfg.action_mode != ActionMode::Torque => {
+            controlled_step(sh, w, model, cl.as_mut(), &line, act, env.slots.thrust)
+        }
+        cl => {
+            let r = torque_step(cfg, w, model, act, env.slots.thrust);
+            if let (Some(cl), true) = (cl, r.0) {
+                // Keep the SMC policy's reference in step with the plant.
+                let _ = cl.advance_reference(sh.base, &line, cfg.control_dt);
+            }
+            r
+        }
+    };
+    // A numerical failure keeps the last finite state; a speed beyond the limit is real
+    // motion: the state is kept and the episode ends.
+    let integrated = integrated && w.state.is_finite();
+    let flags = Flags {
+        diverged: !integrated,
+        speed_exceeded: integrated && w.state.zeta.iter().any(|z| z.abs() > cfg.max_speed),
+    };
+    if flags.diverged {
+        w.state.copy_from(&w.backup);
+    }
+    store(w, &mut env.slots);
+    env.slots.meta.time += cfg.control_dt;
+    env.slots.meta.steps += 1;
+    let energy = if flags.diverged {
+        Energy::default()
+    } else {
+        energy
+    };
+    let reward = observe(sh, w, env, row.obs, row.info, energy, flags);
+    *row.reward = reward;
+    let tip_error = row.info[INFO_TIP];
+    let joints_out = env
+        .slots
+        .q
+        .iter()
+        .zip(sh.base.joints.iter())
+        .any(|(q, j)| *q < j.lower || *q > j.upper);
+    *row.terminated =
+        flags.diverged || flags.speed_exceeded || tip_error > cfg.max_tip_error || joints_out;
+    *row.truncated = !*row.terminated && env.slots.meta.steps >= cfg.max_steps();
+    // Success: the episode ran to its time limit and ends with the tip at the goal.
+    if *row.truncated
+        && tip_error <= cfg.success_position
+        && row.info[INFO_ORIENTATION] <= cfg.success_orientation
+    {
+        row.info[INFO_SUCCESS] = 1.0;
+    }
+    if *row.terminated || *row.truncated {
+        match sh.autoreset {
+            Autoreset::NextStep => env.slots.meta.needs_reset = true,
+            Autoreset::SameStep => {
+                row.final_obs.copy_from_slice(row.obs);
+                row.final_info.copy_from_slice(row.info);
+                *row.ended = true;
+                reset_env(cfg, sh.base, w, env);
+                observe(
+                    sh,
+                    w,
+                    env,
+                    row.obs,
+                    row.info,
+                    Energy::default(),
+                    Flags::default(),
+                );
+            }
+        }
+    }
+}
+
+/// `torque` mode: the action is the actuator command, held for the control step. Returns
+/// (integrated, actuator energy).
+pub(crate) fn torque_step(
+    cfg: &TaskConfig,
+    w: &mut Worker,
+    model: &Model,
+    act: &[f32],
+    thrust_out: &mut [f64],
+) -> (bool, Energy) {
+    let nf = model.nfree_vehicle();
+    let Worker {
+        thrust,
+        tau,
+        tau_v,
+        qdot0,
+        ..
+    } = w;
+    scale_action(model, act, thrust, &mut tau[nf..]);
+    model.thrusters.wrench(thrust, tau_v);
+    tau[..nf].copy_from_slice(tau_v);
+    thrust_out.copy_from_slice(thrust);
+    qdot0.copy_from_slice(&w.state.zeta.as_slice()[nf..]);
+    let ok = w
+        .stepper
+        .advance(
+            model,
+            &mut w.state,
+            &w.tau,
+            cfg.control_dt,
+            cfg.substeps,
+            Integrator::Rk4,
+        )
+        .is_ok();
+    let mut meter = EnergyMeter::default();
+    let qdot1 = &w.state.zeta.as_slice()[nf..];
+    meter.accumulate(
+        model,
+        &w.thrust,
+        &w.tau[nf..],
+        &w.qdot0,
+        qdot1,
+        cfg.control_dt,
+    );
+    (ok, Energy::of(&meter))
+}
+
+/// `residual` / `nullspace` modes: the paper's controller runs `inner_steps` periods of
+/// `controller_dt`; the residual action is added to its thrusts and torques (then each is
+/// clipped to its limit), the null-space action is its external γ. Returns (integrated,
+/// actuator energy).
+pub(crate) fn controlled_step(
+    sh: &Shared<'_>,
+    w: &mut Worker,
+    model: &Model,
+    cl: &mut dyn Controller,
+    line: &TipTrajectory,
+    act: &[f32],
+    thrust_out: &mut [f64],
+) -> (bool, Energy) {
+    let cfg = sh.cfg;
+    let nf = model.nfree_vehicle();
+    let k = model.thrusters.len();
+    let e0 = *cl.energy();
+    let mut ok = true;
+    if cfg.action_mode == ActionMode::Residual {
+        // The residual in actuator units, the same for every period of the step.
+        let Worker { thrust, tau, .. } = w;
+        scale_action(model, act, thrust, &mut tau[nf..]);
+    }
+    let inner = cfg.inner_steps();
+    for period in 0..inner {
+        if cfg.action_mode == ActionMode::Nullspace {
+            // γ_ext by a first-order hold: from the last step's action to this one's over
+            // the step, so that ζ_d has no jumps for the SMC to chase.
+            let f = (period + 1) as f64 / inner as f64;
+            for ((g, a), a0) in w.tau.iter_mut().zip(act).zip(&w.last_action) {
+                let a = (*a as f64).clamp(-1.0, 1.0);
+                *g = (a0 + (a - a0) * f) * cfg.nullspace_scale;
+            }
+            cl.set_gamma(&w.tau);
+        }
+        if cl.control(sh.base, &w.state).is_err() {
+            ok = false;
+            break;
+        }
+        if cfg.action_mode == ActionMode::Residual {
+            let Worker { thrust, tau, .. } = w;
+            let (out_thrust, out_tau) = cl.actuators_mut();
+            for (j, t) in model.thrusters.list.iter().enumerate() {
+                let f = out_thrust[j] + cfg.residual_scale * thrust[j];
+                out_thrust[j] = f.clamp(t.min_thrust, t.max_thrust);
+            }
+            for (i, j) in model.joints.iter().enumerate() {
+                let m = out_tau[nf + i] + cfg.residual_scale * tau[nf + i];
+                out_tau[nf + i] = m.clamp(-j.max_torque, j.max_torque);
+            }
+            model.thrusters.wrench(out_thrust, &mut out_tau[..nf]);
+        }
+        if cl.advance(model, sh.base, &mut w.state, line).is_err() {
+            ok = false;
+            break;
+        }
+    }
+    thrust_out.copy_from_slice(&cl.actuators().0[..k]);
+    let e1 = cl.energy();
+    let energy = Energy {
+        thrusters: e1.thruster_energy - e0.thruster_energy,
+        joints: e1.joint_energy - e0.joint_energy,
+    };
+    (ok, energy)
+}
+
+/// Actuator energy of one control step, J.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Energy {
+    pub(crate) thrusters: f64,
+    pub(crate) joints: f64,
+}
+
+impl Energy {
+    pub(crate) fn of(meter: &EnergyMeter) -> Self {
+        Self {
+            thrusters: meter.thruster_energy,
+            joints: meter.joint_energy,
+        }
+    }
+
+    pub(crate) fn total(&self) -> f64 {
+        self.thrusters + self.joints
+    }
+}
+
+pub(crate) const INFO_TIP: usize = task::info_index("tip_error");
+
+pub(crate) const INFO_ORIENTATION: usize = task::info_index("orientation_error");
+
+pub(crate) const INFO_SUCCESS: usize = task::info_index("is_success");
+
+/// Why a step may end an episode besides the task's own conditions.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Flags {
+    /// The integration failed or went non-finite (the last finite state is kept).
+    pub(crate) diverged: bool,
+    /// A velocity beyond `max_speed`.
+    pub(crate) speed_exceeded: bool,
+}
+
+/// Write the observation and info row of the environment's current state, which `w.state`
+/// holds (every caller has just loaded or stored it); return the reward (with this step's
+/// actuator `energy`).
+pub(crate) fn observe(
+    sh: &Shared<'_>,
+    w: &mut Worker,
+    env: &mut EnvMut<'_>,
+    obs: &mut [f32],
+    info: &mut [f64],
+    energy: Energy,
+    flags: Flags,
+) -> f64 {
+    let (cfg, nominal) = (sh.cfg, sh.base);
+    debug_assert!(
+        w.state.q.as_slice() == &*env.slots.q && w.state.zeta.as_slice() == &*env.slots.zeta
+    );
+    let model: &Model = &*env.model;
+    let data = &mut w.stepper.data;
+    let s = &w.state;
+    let rot = s.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(model, data, &s.position, &rot, s.q.as_slice());
+    let tip = kinematics::end_effector(model, data);
+    let mut target = TipTarget::at_rest(&tip);
+    env.slots.meta.line.sample(env.slots.meta.time, &mut target);
+    let ep = target.position - tip.pos;
+    let er = rotation_vector(&(target.rotation * tip.rot.transpose()));
+    let twist = target.twist();
+    let (cg, cb) = kinematics::centers(model, data);
+    let d = cg - cb;
+    // The observed CG–CB offset is the nominal model's (the payload is not observed);
+    // the reward's J_p1 is the true one.
+    let (cg0, cb0) = kinematics::centers(nominal, data);
+    let d_obs = cg0 - cb0;
+    let eta = s.eta_for(model);
+    let (jp1, jp2, jp3) = task::index_terms(model, &d, s.q.as_slice(), eta[3], eta[4]);
+    let joint_activation = model
+        .joints
+        .iter()
+        .zip(s.q.iter())
+        .map(|(j, q)| {
+            let q_j = (2.0 * q - (j.upper + j.lower)) / (j.upper - j.lower);
+            task::joint_activation(q_j, cfg.jl_buffer)
+        })
+        .fold(0.0, f64::max);
+    let inputs = task::RewardInputs {
+        track2: ep.norm_squared() + (cfg.orientation_scale * er.norm()).powi(2),
+        energy: energy.total(),
+        roll: eta[3],
+        pitch: eta[4],
+        joint_activation,
+        jp1,
+    };
+    let terms = task::reward_terms(cfg, sh.power_scale, &inputs);
+    let e6 = [ep.x, ep.y, ep.z, er.x, er.y, er.z];
+    let nf = model.nfree_vehicle();
+    let n = model.njoints();
+    let mut at = 0;
+    let mut put = |x: f64, noisy: bool, rng: &mut Pcg64Mcg| {
+        let noise = if noisy && cfg.obs_noise > 0.0 {
+            cfg.obs_noise * task::normal(rng)
+        } else {
+            0.0
+        };
+        obs[at] = ((x + noise) as f32).clamp(sh.obs_low[at], sh.obs_high[at]);
+        at += 1;
+    };
+    let rng = &mut env.slots.meta.rng;
+    for &i in &model.free_vehicle {
+        put(eta[i], true, rng);
+    }
+    for k in 0..nf {
+        put(s.zeta[k], true, rng);
+    }
+    for k in 0..n {
+        put(s.q[k], true, rng);
+    }
+    for k in 0..n {
+        put(s.zeta[nf + k], true, rng);
+    }
+    for &i in &model.free_vehicle {
+        put(e6[i], false, rng);
+    }
+    for &i in &model.free_vehicle {
+        put(twist[i], false, rng);
+    }
+    let phase = (env.slots.meta.time / env.slots.meta.line.end_time().max(1e-9)).clamp(0.0, 1.0);
+    put(phase, false, rng);
+    for k in 0..3 {
+        put(d_obs[k], false, rng);
+    }
+    for a in env.slots.prev_action.iter() {
+        put(*a, false, rng);
+    }
+    debug_assert_eq!(at, obs.len());
+    let values = [
+        ep.norm(),
+        er.norm(),
+        terms[0],
+        terms[1],
+        terms[2],
+        terms[3],
+        terms[4],
+        energy.total(),
+        energy.thrusters,
+        energy.joints,
+        jp1,
+        jp2,
+        jp3,
+        eta[4],
+        env.slots.meta.payload,
+        env.slots.meta.time,
+        0.0,
+        if flags.diverged { 1.0 } else { 0.0 },
+        if flags.speed_exceeded { 1.0 } else { 0.0 },
+    ];
+    info.copy_from_slice(&values);
+    terms.iter().sum()
+}
+
+/// The paper's controller's command at the environment's current state as a `torque`-mode
+/// action row (thrusts over their limits, joint torques over theirs, in [−1, 1]); zeros
+/// without a controller or when it fails.
+pub(crate) fn controller_action(
+    base: &Model,
+    w: &mut Worker,
+    env: &mut EnvMut<'_>,
+    row: &mut [f32],
+) {
+    load(w, &env.slots);
+    row.fill(0.0);
+    let Some(cl) = env.slots.controller.as_mut() else {
+        return;
+    };
+    if cl.control(base, &w.state).is_err() {
+        return;
+    }
+    let model: &Model = &*env.model;
+    let nf = model.nfree_vehicle();
+    let (thrust, tau_applied) = cl.actuators();
+    for (j, t) in model.thrusters.list.iter().enumerate() {
+        let f = thrust[j];
+        let a = if f >= 0.0 {
+            f / t.max_thrust
+        } else {
+            -f / t.min_thrust
+        };
+        row[j] = a.clamp(-1.0, 1.0) as f32;
+    }
+    let k = model.thrusters.len();
+    for (i, j) in model.joints.iter().enumerate() {
+        row[k + i] = (tau_applied[nf + i] / j.max_torque).clamp(-1.0, 1.0) as f32;
+    }
+}
