@@ -124,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     from uvms_gym import compare, train
 
     train.add_parser(sub)
+    train.add_export_parser(sub)
     compare.add_parser(sub)
     args = parser.parse_args(argv)
     return int(args.func(args))

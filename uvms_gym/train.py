@@ -19,9 +19,11 @@ The run folder (``--run-dir``, default ``runs/{algo}-{mode}-s{seed}``) holds:
 (each command with the package, SB3, PyTorch and numpy versions and the git commit it ran
 with; seeds, timesteps, wall-clock), ``eval.csv`` (the held-out evaluations, also in
 TensorBoard under ``tb/``), ``checkpoints/`` (model and VecNormalize every
-``--checkpoint-freq`` steps), the final ``model.zip`` and ``vecnormalize.pkl``, and the
-exported numpy policy ``policy.npz``/``policy.json`` that ``uvms_gym.policies.load`` and
-``uvms-gym compare`` read.
+``--checkpoint-freq`` steps), the final ``model.zip`` and ``vecnormalize.pkl``, ``best/``
+(the model with the best held-out return so far, as SB3's ``EvalCallback`` keeps it), and
+the exported numpy policy ``policy.npz``/``policy.json`` of the best one, which
+``uvms_gym.policies.load`` and ``uvms-gym compare`` read (``uvms-gym export RUN --which
+final|STEPS`` exports another).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import argparse
 import ast
 import csv
 import json
+import math
 import os
 import platform
 import shlex
@@ -353,6 +356,15 @@ def train(args: argparse.Namespace) -> Path:
                 _Sb3Policy(self.model, vecnorm), eval_seeds, env_kwargs, num_threads=args.threads
             )
             s = summarize(episodes)
+            # The best policy by held-out return (the objective, on the validation seeds;
+            # compare's are others), as SB3's EvalCallback keeps its best model.
+            if s["return"] > meta.get("best", {}).get("return", -math.inf):
+                best = run_dir / "best"
+                best.mkdir(exist_ok=True)
+                self.model.save(best / "model.zip")
+                if vecnorm is not None:
+                    vecnorm.save(str(best / "vecnormalize.pkl"))
+                meta["best"] = {"timesteps": int(self.model.num_timesteps), **s}
             row = {
                 "timesteps": self.model.num_timesteps,
                 "wall_clock": meta["wall_clock_seconds"] + time.time() - started,
@@ -400,9 +412,7 @@ def train(args: argparse.Namespace) -> Path:
     meta["timesteps"] = int(model.num_timesteps)
     meta["final_eval"] = final
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
-    from uvms_gym import policies
-
-    policies.export(model, run_dir, vecnorm, metadata={**meta, "training_run": run_dir.name})
+    export_run(run_dir, "best")
     env.close()
     print(
         f"{run_dir}: {meta['timesteps']} steps in {meta['wall_clock_seconds']:.0f} s; held-out "
@@ -422,6 +432,65 @@ OPTION_DEFAULTS: dict[str, Any] = {
     "torch_threads": 1,
     "device": "cpu",
 }
+
+
+def export_run(run_dir: str | Path, which: str = "best") -> Path:
+    """Export the policy of a run folder (``policy.npz``/``policy.json`` in it): ``best``
+    (the best held-out return; the final model if none was kept), ``final``, or a checkpoint's
+    step count."""
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from uvms_gym import policies
+
+    run_dir = Path(run_dir)
+    meta = json.loads((run_dir / "meta.json").read_text())
+    algo_cls = {"ppo": sb3.PPO, "a2c": sb3.A2C, "sac": sb3.SAC, "td3": sb3.TD3}[meta["algo"]]
+    if which == "best" and (run_dir / "best" / "model.zip").is_file():
+        model_path, vn_path = run_dir / "best" / "model.zip", run_dir / "best" / "vecnormalize.pkl"
+        chosen = {"policy": "best", **meta["best"]}
+    elif which in ("best", "final"):
+        model_path, vn_path = run_dir / "model.zip", run_dir / "vecnormalize.pkl"
+        chosen = {"policy": "final", **meta.get("final_eval", {}), "timesteps": meta["timesteps"]}
+    else:
+        steps = int(float(which))
+        model_path = run_dir / "checkpoints" / f"model_{steps}_steps.zip"
+        vn_path = run_dir / "checkpoints" / f"model_vecnormalize_{steps}_steps.pkl"
+        chosen = {"policy": f"checkpoint {steps}", "timesteps": steps}
+        rows = _eval_rows(run_dir)
+        chosen.update(next((r for r in rows if int(r["timesteps"]) == steps), {}))
+    if not model_path.is_file():
+        raise SystemExit(f"export: {model_path} does not exist")
+    model = algo_cls.load(model_path, device="cpu")
+    vecnorm = None
+    if vn_path.is_file():
+        env = make_env(meta["env_id"], 1, meta["env_kwargs"], 0, 1, None)
+        vecnorm = VecNormalize.load(str(vn_path), env)
+    out = policies.export(
+        model,
+        run_dir,
+        vecnorm,
+        metadata={**meta, "training_run": run_dir.name, "exported": chosen},
+    )
+    print(f"{run_dir}: exported the {chosen['policy']} policy ({chosen['timesteps']} steps)")
+    return out
+
+
+def _eval_rows(run_dir: Path) -> list[dict[str, float]]:
+    f = run_dir / "eval.csv"
+    if not f.is_file():
+        return []
+    with open(f) as fh:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def add_export_parser(sub: Any) -> None:
+    p = sub.add_parser("export", help="export a training run's policy (policy.npz)")
+    p.add_argument("run_dir")
+    p.add_argument(
+        "--which", default="best", help="best (held-out return), final, or a checkpoint's steps"
+    )
+    p.set_defaults(func=lambda a: 0 if export_run(a.run_dir, a.which) else 1)
 
 
 def add_parser(sub: Any) -> None:

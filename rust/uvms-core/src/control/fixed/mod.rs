@@ -435,8 +435,9 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         } else {
             (IndexValue::default(), SVector::zeros())
         };
-        let kappa = r.kappa * ramp(r.kappa_ramp, t - self.t0);
-        let h = grad * kappa - self.gamma;
+        // The soft start ramps the index and the external null-space velocity in together.
+        let soft = ramp(r.kappa_ramp, t - self.t0);
+        let h = grad * (r.kappa * soft) - self.gamma * soft;
         // ζ = J⁺ (v_t + J h) − h with J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹: one M-vector solve (J⁺ itself
         // is not needed).
         let mut w = SMatrix::<f64, M, 1>::from_fn(|a, _| {

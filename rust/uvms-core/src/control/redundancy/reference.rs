@@ -94,8 +94,9 @@ pub struct ReferenceGenerator {
     pub fd_step: f64,
     /// Time of the last reset (start of the κ soft start), s.
     pub t0: f64,
-    /// External null-space velocity γ_ext (ndof, default 0) added to −κ∇J_p at every
-    /// evaluation (see [`RedundancyResolver::resolve_with`]).
+    /// External null-space velocity γ_ext (ndof, default 0), added to −κ∇J_p at every
+    /// evaluation and ramped in with it by the soft start (see
+    /// [`RedundancyResolver::resolve_with`]).
     pub gamma: DVector<f64>,
     k: [CfgRate; 4],
     x: Cfg,

@@ -236,8 +236,9 @@ impl RedundancyResolver {
         self.resolve_with(model, pos, rot, q, target, kappa_scale, None, zeta)
     }
 
-    /// The general form: ζ_d = J⁺(ẋ_d + K_t e_t) + (I − J⁺J)(γ_ext − s κ ∇J_p) with
-    /// `kappa_scale` s and an external null-space velocity `gamma` (ndof, e.g. a learned
+    /// The general form: ζ_d = J⁺(ẋ_d + K_t e_t) + (I − J⁺J) s (γ_ext − κ ∇J_p) with
+    /// `kappa_scale` s (the soft start, which ramps the external null-space velocity in
+    /// with the index's) and an external null-space velocity `gamma` (ndof, e.g. a learned
     /// policy's; `None` = 0). Only its null-space part acts on ζ_d.
     #[allow(clippy::too_many_arguments)]
     pub fn resolve_with(
@@ -341,10 +342,10 @@ impl RedundancyResolver {
             self.grad.fill(0.0);
             IndexValue::default()
         };
-        // With h = κ g − γ_ext: ζ = J⁺ v_t − (h − J⁺ (J h)).
+        // With h = s (κ g − γ_ext): ζ = J⁺ v_t − (h − J⁺ (J h)).
         let kappa = self.config.kappa * kappa_scale;
         for (a, h) in self.h.iter_mut().enumerate() {
-            *h = kappa * self.grad[a] - gamma.map_or(0.0, |g| g[a]);
+            *h = kappa * self.grad[a] - kappa_scale * gamma.map_or(0.0, |g| g[a]);
         }
         for r in 0..m {
             self.y[r] = (0..n).map(|c| self.jt[(r, c)] * self.h[c]).sum();
