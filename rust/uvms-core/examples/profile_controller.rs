@@ -2,10 +2,10 @@
 //! general): `cargo run --release --example profile_controller -- [model] [periods]
 //! [fixed|general]` (both by default).
 use std::time::Instant;
-use uvms_core::batch::controller_loop;
 use uvms_core::control::fixed;
 use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
 use uvms_core::control::Controller;
+use uvms_core::env::controller::general as controller_loop;
 use uvms_core::env::{ActionMode, TaskConfig};
 use uvms_core::{dynamics::kinematics, Data, Model, State};
 

@@ -5,10 +5,10 @@
 //! starts.
 
 use nalgebra::{DVector, UnitQuaternion, Vector3};
-use uvms_core::batch::controller_loop;
 use uvms_core::control::fixed::{self, planar::Planar, spatial::Spatial, FixedLoop};
 use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
 use uvms_core::control::{ClosedLoop, Controller};
+use uvms_core::env::controller::general as controller_loop;
 use uvms_core::env::{ActionMode, TaskConfig};
 use uvms_core::{dynamics::kinematics, Data, Model, State};
 

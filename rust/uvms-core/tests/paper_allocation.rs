@@ -2,8 +2,6 @@
 //! the redundancy resolution plus ζ̇_d), sliding-mode controller, thruster allocation and
 //! the plant step, as a batched environment calls them.
 
-use uvms_core::control::smc::SmcConfig;
-use uvms_core::control::{ClosedLoop, LoopConfig};
 use uvms_core::paper::{scenario, Method, PaperSetup, Simulation};
 use uvms_core::Model;
 
@@ -18,16 +16,10 @@ fn closed_loop_step_does_not_allocate() {
         let setup = PaperSetup::new(&base);
         let (plant, nominal, start, mut state, traj, _) =
             scenario(&base, Simulation::Track, &setup).unwrap();
-        let smc = SmcConfig::from_tuning(&nominal, &setup.smc, setup.k2_rule, setup.payload_bound)
+        let mut cl = setup
+            .controller
+            .build(&plant, &nominal, Method::Proposed)
             .unwrap();
-        let mut cl = ClosedLoop::new(
-            &plant,
-            &nominal,
-            setup.resolver(&nominal, Method::Proposed),
-            smc,
-            LoopConfig::default(),
-        )
-        .unwrap();
         cl.reset(&nominal, &start, &traj, 0.0).unwrap();
         cl.step(&plant, &nominal, &mut state, &traj).unwrap();
         let before = allocations();

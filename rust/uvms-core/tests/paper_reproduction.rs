@@ -87,7 +87,7 @@ fn lyapunov_function_decreases_into_the_boundary_layer() {
     // unknown 10 kg object; K2 from Eq. 34 for the 10 kg bound.
     for rule in [K2Rule::Eq34, K2Rule::Eq34Componentwise] {
         let r = go(Simulation::Track, Method::Proposed, |s| {
-            s.k2_rule = rule;
+            s.controller.k2_rule = rule;
             s.start_offset_eta = [0.005, 0.0, -0.005, 0.0, 0.01, 0.0];
             s.start_offset_q = vec![0.05, -0.05, 0.05];
             s.record_every = 1;

@@ -592,40 +592,44 @@ fn setup_from(model: &Model, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Pap
         let v = &v;
         match key.as_str() {
             "q0" => s.q0 = vec_arg(v, "q0", &[n], "initial joint angles, rad")?,
-            "kappa" => s.kappa = num(&key, v)?,
-            "kappa_ramp" => s.kappa_ramp = num(&key, v)?,
-            "task_gain" => s.task_gain = num(&key, v)?,
+            "kappa" => s.controller.kappa = num(&key, v)?,
+            "kappa_ramp" => s.controller.kappa_ramp = num(&key, v)?,
+            "task_gain" => s.controller.task_gain = num(&key, v)?,
             "w1" => {
-                s.proposed_weights.w1 = arr3(&key, v, "diag(W1), 1/m^2")?;
+                s.controller.proposed_weights.w1 = arr3(&key, v, "diag(W1), 1/m^2")?;
             }
-            "w2" => s.proposed_weights.w2 = vec_arg(v, "w2", &[n], "diag(W2) per joint")?,
+            "w2" => {
+                s.controller.proposed_weights.w2 = vec_arg(v, "w2", &[n], "diag(W2) per joint")?
+            }
             "w3" => {
                 let x = vec_arg(v, "w3", &[2], "diag(W3) [roll, pitch], 1/rad^2")?;
-                s.proposed_weights.w3 = [x[0], x[1]];
+                s.controller.proposed_weights.w3 = [x[0], x[1]];
             }
-            "dls_threshold" => s.dls.threshold = num(&key, v)?,
-            "dls_max_damping" => s.dls.max_damping = num(&key, v)?,
+            "dls_threshold" => s.controller.dls.threshold = num(&key, v)?,
+            "dls_max_damping" => s.controller.dls.max_damping = num(&key, v)?,
             "smc_lambda" => {
-                s.smc.lambda = arr3(&key, v, "Λ for [vehicle linear, angular, joints], 1/s")?
+                s.controller.smc.lambda =
+                    arr3(&key, v, "Λ for [vehicle linear, angular, joints], 1/s")?
             }
             "smc_k1_rate" => {
-                s.smc.k1_rate = arr3(&key, v, "Γ for [vehicle linear, angular, joints], 1/s")?
+                s.controller.smc.k1_rate =
+                    arr3(&key, v, "Γ for [vehicle linear, angular, joints], 1/s")?
             }
             "smc_layer_rate" => {
-                s.smc.layer_rate =
+                s.controller.smc.layer_rate =
                     arr3(&key, v, "layer rate [vehicle linear, angular, joints], 1/s")?
             }
-            "smc_e_min" => s.smc.e_min = arr3(&key, v, "[m, rad, rad]")?,
-            "k2_margin" => s.smc.k2_margin = num(&key, v)?,
+            "smc_e_min" => s.controller.smc.e_min = arr3(&key, v, "[m, rad, rad]")?,
+            "k2_margin" => s.controller.smc.k2_margin = num(&key, v)?,
             "k2_rule" => {
                 let r: String = v
                     .extract()
                     .map_err(|_| PyTypeError::new_err("k2_rule: expected a string"))?;
-                s.k2_rule = r.parse().py_field("k2_rule")?;
+                s.controller.k2_rule = r.parse().py_field("k2_rule")?;
             }
-            "control_dt" => s.loop_config.control_dt = num(&key, v)?,
+            "control_dt" => s.controller.loop_config.control_dt = num(&key, v)?,
             "physics_substeps" => {
-                s.loop_config.physics_substeps = v.extract().map_err(|_| {
+                s.controller.loop_config.physics_substeps = v.extract().map_err(|_| {
                     PyTypeError::new_err("physics_substeps: expected an integer >= 1")
                 })?
             }
@@ -633,7 +637,8 @@ fn setup_from(model: &Model, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Pap
                 let r: String = v
                     .extract()
                     .map_err(|_| PyTypeError::new_err("integrator: expected a string"))?;
-                s.loop_config.integrator = r.parse::<Integrator>().py_field("integrator")?;
+                s.controller.loop_config.integrator =
+                    r.parse::<Integrator>().py_field("integrator")?;
             }
             "record_every" => {
                 s.record_every = v
@@ -653,8 +658,8 @@ fn setup_from(model: &Model, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Pap
             }
             "payload_mass" => s.payload_mass = num(&key, v)?,
             "payload_volume" => s.payload_volume = num(&key, v)?,
-            "payload_bound_mass" => s.payload_bound.mass = num(&key, v)?,
-            "payload_bound_volume" => s.payload_bound.volume = num(&key, v)?,
+            "payload_bound_mass" => s.controller.payload_bound.mass = num(&key, v)?,
+            "payload_bound_volume" => s.controller.payload_bound.volume = num(&key, v)?,
             "start_offset_eta" => {
                 let x = vec_arg(v, "start_offset_eta", &[6], "η offset, m and rad")?;
                 s.start_offset_eta.copy_from_slice(&x);
@@ -668,63 +673,41 @@ fn setup_from(model: &Model, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Pap
             }
         }
     }
-    for (f, x, lo) in [
-        ("control_dt", s.loop_config.control_dt, 0.0),
-        ("hold_duration", s.hold_duration, 0.0),
-        ("track_move_time", s.track_move_time, 0.0),
-        ("track_duration", s.track_duration, 0.0),
-    ] {
-        if x <= lo {
-            return Err(PyValueError::new_err(format!("{f}: expected > 0, got {x}")));
-        }
-    }
-    for (f, x) in [
-        ("payload_mass", s.payload_mass),
-        ("payload_volume", s.payload_volume),
-        ("payload_bound_mass", s.payload_bound.mass),
-        ("payload_bound_volume", s.payload_bound.volume),
-    ] {
-        if x < 0.0 {
-            return Err(PyValueError::new_err(format!(
-                "{f}: expected >= 0, got {x}"
-            )));
-        }
-    }
-    if s.loop_config.physics_substeps == 0 || s.record_every == 0 {
-        return Err(PyValueError::new_err(
-            "physics_substeps and record_every: expected integers >= 1",
-        ));
-    }
+    // The core checks every setting (its messages name the field).
+    s.validate(model).py()?;
     Ok(s)
 }
 
 fn setup_dict<'py>(py: Python<'py>, s: &PaperSetup) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("q0", s.q0.clone())?;
-    d.set_item("kappa", s.kappa)?;
-    d.set_item("kappa_ramp", s.kappa_ramp)?;
-    d.set_item("task_gain", s.task_gain)?;
-    d.set_item("w1", s.proposed_weights.w1.to_vec())?;
-    d.set_item("w2", s.proposed_weights.w2.clone())?;
-    d.set_item("w3", s.proposed_weights.w3.to_vec())?;
-    d.set_item("dls_threshold", s.dls.threshold)?;
-    d.set_item("dls_max_damping", s.dls.max_damping)?;
-    d.set_item("smc_lambda", s.smc.lambda.to_vec())?;
-    d.set_item("smc_k1_rate", s.smc.k1_rate.to_vec())?;
-    d.set_item("smc_layer_rate", s.smc.layer_rate.to_vec())?;
-    d.set_item("smc_e_min", s.smc.e_min.to_vec())?;
-    d.set_item("k2_margin", s.smc.k2_margin)?;
+    d.set_item("kappa", s.controller.kappa)?;
+    d.set_item("kappa_ramp", s.controller.kappa_ramp)?;
+    d.set_item("task_gain", s.controller.task_gain)?;
+    d.set_item("w1", s.controller.proposed_weights.w1.to_vec())?;
+    d.set_item("w2", s.controller.proposed_weights.w2.clone())?;
+    d.set_item("w3", s.controller.proposed_weights.w3.to_vec())?;
+    d.set_item("dls_threshold", s.controller.dls.threshold)?;
+    d.set_item("dls_max_damping", s.controller.dls.max_damping)?;
+    d.set_item("smc_lambda", s.controller.smc.lambda.to_vec())?;
+    d.set_item("smc_k1_rate", s.controller.smc.k1_rate.to_vec())?;
+    d.set_item("smc_layer_rate", s.controller.smc.layer_rate.to_vec())?;
+    d.set_item("smc_e_min", s.controller.smc.e_min.to_vec())?;
+    d.set_item("k2_margin", s.controller.smc.k2_margin)?;
     d.set_item(
         "k2_rule",
-        match s.k2_rule {
+        match s.controller.k2_rule {
             K2Rule::Constant => "constant",
             K2Rule::Eq34 => "eq34",
             K2Rule::Eq34Componentwise => "eq34_componentwise",
         },
     )?;
-    d.set_item("control_dt", s.loop_config.control_dt)?;
-    d.set_item("physics_substeps", s.loop_config.physics_substeps)?;
-    d.set_item("integrator", s.loop_config.integrator.name())?;
+    d.set_item("control_dt", s.controller.loop_config.control_dt)?;
+    d.set_item(
+        "physics_substeps",
+        s.controller.loop_config.physics_substeps,
+    )?;
+    d.set_item("integrator", s.controller.loop_config.integrator.name())?;
     d.set_item("record_every", s.record_every)?;
     d.set_item("hold_duration", s.hold_duration)?;
     d.set_item("track_move_time", s.track_move_time)?;
@@ -740,8 +723,8 @@ fn setup_dict<'py>(py: Python<'py>, s: &PaperSetup) -> PyResult<Bound<'py, PyDic
     )?;
     d.set_item("payload_mass", s.payload_mass)?;
     d.set_item("payload_volume", s.payload_volume)?;
-    d.set_item("payload_bound_mass", s.payload_bound.mass)?;
-    d.set_item("payload_bound_volume", s.payload_bound.volume)?;
+    d.set_item("payload_bound_mass", s.controller.payload_bound.mass)?;
+    d.set_item("payload_bound_volume", s.controller.payload_bound.volume)?;
     d.set_item("start_offset_eta", s.start_offset_eta.to_vec())?;
     d.set_item("start_offset_q", s.start_offset_q.clone())?;
     Ok(d)
@@ -1008,14 +991,14 @@ impl PyPaperController {
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let setup = setup_from(&nominal, settings)?;
         let m = method_arg(method)?;
-        let smc = SmcConfig::from_tuning(&nominal, &setup.smc, setup.k2_rule, setup.payload_bound)
-            .py()?;
+        setup.validate(&nominal).py()?;
+        let smc = setup.controller.smc_config(&nominal).py()?;
         Ok(Self {
             reference: ReferenceGenerator::new(&nominal, setup.resolver(&nominal, m)).py()?,
             smc: SlidingModeController::new(&nominal, smc).py()?,
             out: SmcOutput::new(&nominal),
             traj: None,
-            dt: setup.loop_config.control_dt,
+            dt: setup.controller.loop_config.control_dt,
             nominal,
         })
     }

@@ -12,15 +12,11 @@
 //! inner loop at `controller_dt` inside each control step; it plans and controls with the
 //! nominal model (it does not know the payload).
 
-use crate::control::redundancy::LimitBuffer;
-use crate::control::smc::{K2Rule, PayloadBound, SmcConfig, SmcTuning};
 use crate::control::trajectory::TipTrajectory;
-use crate::control::{ClosedLoop, Controller, LoopConfig};
 use crate::env::{self as task, ActionMode, TaskConfig, INFO_FIELDS};
-use crate::error::{ControlError, TaskError};
-use crate::integrate::{Integrator, State};
+use crate::error::TaskError;
+use crate::integrate::State;
 use crate::model::Model;
-use crate::paper::PaperSetup;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -103,7 +99,8 @@ impl Batch {
         let (n, nd) = (model.njoints(), model.ndof());
         let action_dim = cfg.action_dim(&model);
         let controllers = if cfg.uses_controller() {
-            let c = controller(&model, &cfg).map_err(TaskError::Controller)?;
+            let c =
+                crate::env::controller::compiled(&model, &cfg).map_err(TaskError::Controller)?;
             vec![Some(c); num_envs]
         } else {
             vec![None; num_envs]
@@ -399,55 +396,4 @@ impl Batch {
         }
         t0.elapsed().as_secs_f64()
     }
-}
-
-/// The paper's controller for the batch: the index `controller_index` (default the
-/// proposed one, Eq. 23) with the paper reproduction's weights and gains (`PaperSetup`)
-/// plus the joint-limit buffer of the task, K2 from Eq. 34 for the largest payload
-/// of the task, at `controller_dt` (the default tuning; scaled by
-/// `SmcTuning::for_control_period` when `controller_dt` > 2 ms) — or, in `torque` mode with
-/// `controller`, at the control period itself.
-fn controller(model: &Model, cfg: &TaskConfig) -> Result<Box<dyn Controller>, ControlError> {
-    let cl = controller_loop(model, cfg)?;
-    let nominal = model.with_payload(0.0, 0.0)?;
-    Ok(crate::control::fixed::compile(cl, &nominal))
-}
-
-/// The general (dynamic-size) form of the batch's controller for `model` and `cfg`, which
-/// the batch compiles to its fixed-size form where it can (the tests' reference).
-pub fn controller_loop(model: &Model, cfg: &TaskConfig) -> Result<ClosedLoop, ControlError> {
-    let nominal = model.with_payload(0.0, 0.0)?;
-    let setup = PaperSetup::new(&nominal);
-    let dt = if cfg.action_mode == ActionMode::Torque {
-        cfg.control_dt
-    } else {
-        cfg.controller_dt
-    };
-    let bound = PayloadBound {
-        mass: cfg.payload_range[1],
-        volume: 0.0,
-    };
-    let smc = SmcConfig::from_tuning(
-        &nominal,
-        &SmcTuning::for_control_period(dt),
-        K2Rule::Eq34Componentwise,
-        bound,
-    )?;
-    let loop_config = LoopConfig {
-        control_dt: dt,
-        physics_substeps: cfg.controller_substeps,
-        integrator: Integrator::Rk4,
-    };
-    let mut resolver = setup.resolver(&nominal, cfg.controller_index);
-    if resolver.kappa > 0.0 {
-        resolver.weights.limit_buffer = LimitBuffer {
-            start: cfg.limit_buffer_start,
-            weight: cfg.limit_buffer_weight,
-        };
-    }
-    let mut cl = ClosedLoop::new(model, &nominal, resolver, smc, loop_config)?;
-    // The batch reports no σ_min: skip its eigen-decomposition where the damping does not
-    // need it (the same ζ_d; 1.7x the controller modes' steps/s).
-    cl.reference.resolver.sigma_min_always = false;
-    Ok(cl)
 }

@@ -9,6 +9,7 @@
 //! The planner and the controller use the *nominal* model (no payload); the plant the true
 //! one.
 
+pub mod builder;
 pub mod fixed;
 pub mod redundancy;
 pub mod smc;

@@ -6,11 +6,12 @@
 //! Everything here is per environment and allocation-free; [`crate::batch`] runs it for N
 //! environments in parallel.
 
+pub mod controller;
 pub mod step;
 
+use crate::control::builder::Method;
 use crate::error::TaskError;
 use crate::model::{Model, Variation};
-use crate::paper::Method;
 use nalgebra::Vector3;
 use rand::RngExt;
 use rand_pcg::Pcg64Mcg;

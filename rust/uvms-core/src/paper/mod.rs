@@ -14,74 +14,19 @@
 //! [`run`] returns a time series ([`Trace`]) and the metrics of the paper's claims
 //! ([`Summary`]), computed over every control step.
 
-use crate::control::redundancy::{DlsConfig, IndexWeights, PerformanceIndex, ResolverConfig};
-use crate::control::smc::{K2Rule, PayloadBound, SmcConfig, SmcTuning};
+use crate::control::builder::ControllerSettings;
+use crate::control::redundancy::{IndexWeights, PerformanceIndex, ResolverConfig};
 use crate::control::trajectory::{rotation_vector, TimeScaling, TipTrajectory};
-use crate::control::{ClosedLoop, ControlError, LoopConfig};
+use crate::control::{ClosedLoop, ControlError};
 use crate::dynamics;
 use crate::dynamics::data::Data;
 use crate::dynamics::kinematics;
+use crate::error::{check_scalar, check_vec};
 use crate::integrate::State;
 use crate::model::Model;
 use nalgebra::{SymmetricEigen, Vector3};
 
-/// Which trajectory generator feeds the SMC.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Method {
-    /// ζ_d = J⁺(ẋ_d + K_t e_t): the minimum-norm solution, γ = 0.
-    InverseKinematics,
-    /// γ = −κ∇J_p1 (Eq. 20), Han's restoring-moment index.
-    Han,
-    /// γ = −κ∇(J_p1 + J_p2 + J_p3) (Eq. 23), the paper's proposal.
-    Proposed,
-    /// Eq. 23 with J_p1 on the horizontal CG–CB offset only (W1 = diag(1, 1, 0)): the part
-    /// that produces a restoring moment (our variant).
-    ProposedHorizontal,
-}
-
-impl Method {
-    pub const ALL: [Method; 4] = [
-        Method::InverseKinematics,
-        Method::Han,
-        Method::Proposed,
-        Method::ProposedHorizontal,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::InverseKinematics => "ik",
-            Method::Han => "han",
-            Method::Proposed => "proposed",
-            Method::ProposedHorizontal => "proposed_h",
-        }
-    }
-
-    pub fn label(self) -> &'static str {
-        match self {
-            Method::InverseKinematics => "inverse kinematics only",
-            Method::Han => "Han's index (Eq. 20)",
-            Method::Proposed => "proposed index (Eq. 23)",
-            Method::ProposedHorizontal => "proposed index, horizontal J_p1",
-        }
-    }
-}
-
-impl std::str::FromStr for Method {
-    type Err = crate::error::UnknownName;
-    fn from_str(s: &str) -> Result<Self, crate::error::UnknownName> {
-        match s {
-            "ik" | "inverse_kinematics" => Ok(Method::InverseKinematics),
-            "han" => Ok(Method::Han),
-            "proposed" => Ok(Method::Proposed),
-            "proposed_h" | "proposed_horizontal" => Ok(Method::ProposedHorizontal),
-            _ => Err(crate::error::UnknownName::new(
-                "method",
-                s,
-                "`ik`, `han`, `proposed` or `proposed_h`",
-            )),
-        }
-    }
-}
+pub use crate::control::builder::Method;
 
 /// The paper's two simulations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -118,30 +63,9 @@ impl Simulation {
 pub struct PaperSetup {
     /// Initial joint angles, rad: 20°, 70°, −60° (paper).
     pub q0: Vec<f64>,
-    /// κ (Eq. 24), 1/s, for Han's and the proposed index alike. 135/s makes Han's index
-    /// pitch the vehicle to −35° at t = 5 s with joints 2 and 3 past 100° and −90°, as the
-    /// paper's Figs. 5–6 report (our geometry and mass distribution are assumed, so κ is
-    /// matched to the paper's time scale); the same κ for every index keeps the comparison
-    /// fair.
-    pub kappa: f64,
-    /// Soft start of the null-space motion, s (see [`ResolverConfig::kappa_ramp`]): 1 s,
-    /// so that the reference starts from rest like the plant (a velocity step at t = 0
-    /// saturates the thrusters for ≈ 0.15 s).
-    pub kappa_ramp: f64,
-    /// K_t, 1/s: the generated trajectory's task-error feedback. 5/s removes integration
-    /// drift within a fraction of a second and is far below the reference update rate.
-    pub task_gain: f64,
-    /// Han's weights: W1 = I (Eq. 20 as printed).
-    pub han_weights: IndexWeights,
-    /// The proposed weights (Eq. 23): W1 = I (so J_p1 is Han's index), W2 = 0.005 on each
-    /// normalised joint (a joint at ±80°, q_J = ±1, costs 0.0025, the same as a 7 cm CG–CB
-    /// offset), W3 = [5, 5] /rad² (2° of pitch costs 3e-3, i.e. the attitude term dominates
-    /// the ≈ 0.008 of J_p1 at the start, so the vehicle stays level).
-    pub proposed_weights: IndexWeights,
-    pub dls: DlsConfig,
-    pub smc: SmcTuning,
-    pub k2_rule: K2Rule,
-    pub loop_config: LoopConfig,
+    /// The controller: every algorithm parameter with its reason (shared with the RL
+    /// environments' controller).
+    pub controller: ControllerSettings,
     /// Record every this many control steps (the summary uses every step).
     pub record_every: usize,
     /// Durations, s: Simulation 1 10 s; Simulation 2 the 6 s move (paper) plus 2 s hold.
@@ -156,8 +80,6 @@ pub struct PaperSetup {
     /// worst case, its whole weight acts).
     pub payload_mass: f64,
     pub payload_volume: f64,
-    /// What the SMC assumes of the payload (Eq. 34): at most 10 kg, no volume.
-    pub payload_bound: PayloadBound,
     /// Offsets of the plant's start from the reference's (η: 6, q: n): 0 in the paper;
     /// non-zero to study convergence from an initial error.
     pub start_offset_eta: [f64; 6],
@@ -174,20 +96,7 @@ impl PaperSetup {
         }
         Self {
             q0,
-            kappa: 135.0,
-            kappa_ramp: 1.0,
-            task_gain: 5.0,
-            han_weights: IndexWeights::han(n),
-            proposed_weights: IndexWeights {
-                w1: [1.0; 3],
-                w2: vec![0.005; n],
-                w3: [5.0, 5.0],
-                limit_buffer: crate::control::redundancy::LimitBuffer::OFF,
-            },
-            dls: DlsConfig::default(),
-            smc: SmcTuning::default(),
-            k2_rule: K2Rule::Eq34Componentwise,
-            loop_config: LoopConfig::default(),
+            controller: ControllerSettings::paper(model),
             record_every: 10,
             hold_duration: 10.0,
             track_move_time: 6.0,
@@ -197,10 +106,6 @@ impl PaperSetup {
             track_scaling: TimeScaling::Cubic,
             payload_mass: 10.0,
             payload_volume: 0.0,
-            payload_bound: PayloadBound {
-                mass: 10.0,
-                volume: 0.0,
-            },
             start_offset_eta: [0.0; 6],
             start_offset_q: vec![0.0; n],
         }
@@ -208,22 +113,65 @@ impl PaperSetup {
 
     /// The resolver configuration of `method`.
     pub fn resolver(&self, model: &Model, method: Method) -> ResolverConfig {
-        let (kappa, weights) = match method {
-            Method::InverseKinematics => (0.0, IndexWeights::none(model.njoints())),
-            Method::Han => (self.kappa, self.han_weights.clone()),
-            Method::Proposed => (self.kappa, self.proposed_weights.clone()),
-            Method::ProposedHorizontal => {
-                (self.kappa, self.proposed_weights.clone().horizontal_only())
-            }
-        };
-        ResolverConfig {
-            kappa,
-            task_gain: self.task_gain,
-            weights,
-            dls: self.dls,
-            task_rows: Vec::new(),
-            kappa_ramp: self.kappa_ramp,
+        self.controller.resolver(model, method)
+    }
+
+    /// Every setting checked (the scenario's and the controller's), naming the field.
+    pub fn validate(&self, model: &Model) -> Result<(), ControlError> {
+        self.controller.validate(model)?;
+        for (field, x) in [
+            ("hold_duration", self.hold_duration),
+            ("track_move_time", self.track_move_time),
+            ("track_duration", self.track_duration),
+        ] {
+            check_scalar(field, x, |x| x > 0.0, "a time > 0 s")?;
         }
+        for (field, x) in [
+            ("payload_mass", self.payload_mass),
+            ("payload_volume", self.payload_volume),
+        ] {
+            check_scalar(field, x, |x| x >= 0.0, "a value >= 0")?;
+        }
+        if self.record_every == 0 {
+            return Err(ControlError::config(
+                "record_every",
+                "expected an integer >= 1",
+            ));
+        }
+        check_scalar(
+            "track_turn",
+            self.track_turn,
+            |_| true,
+            "a finite angle, rad",
+        )?;
+        check_vec(
+            "track_delta",
+            &self.track_delta,
+            3,
+            |_| true,
+            "a displacement, m",
+        )?;
+        check_vec(
+            "q0",
+            &self.q0,
+            model.njoints(),
+            |_| true,
+            "joint angles, rad",
+        )?;
+        check_vec(
+            "start_offset_eta",
+            &self.start_offset_eta,
+            6,
+            |_| true,
+            "m and rad",
+        )?;
+        check_vec(
+            "start_offset_q",
+            &self.start_offset_q,
+            model.njoints(),
+            |_| true,
+            "rad",
+        )
     }
 }
 
@@ -427,25 +375,23 @@ pub fn run(
     method: Method,
     setup: &PaperSetup,
 ) -> Result<PaperRun, ControlError> {
+    setup.validate(base)?;
     let (plant, nominal, start, plant_start, traj, duration) = scenario(base, sim, setup)?;
-    let smc = SmcConfig::from_tuning(&nominal, &setup.smc, setup.k2_rule, setup.payload_bound)?;
-    let resolver = setup.resolver(&nominal, method);
+    let cl = setup.controller.build(&plant, &nominal, method)?;
     run_custom(
         &plant,
         &nominal,
         &start,
         &plant_start,
         &traj,
-        resolver,
-        smc,
-        setup.loop_config,
+        cl,
         duration,
         setup.record_every,
-        &setup.proposed_weights,
+        &setup.controller.proposed_weights,
     )
 }
 
-/// Run the closed loop from reference start `start` and plant start `plant_start` for
+/// Run the closed loop `cl` from reference start `start` and plant start `plant_start` for
 /// `duration` s, recording every `record_every` control steps; `jp_weights` define the
 /// common yardstick index reported for every method.
 #[allow(clippy::too_many_arguments)]
@@ -455,9 +401,7 @@ pub fn run_custom(
     start: &State,
     plant_start: &State,
     traj: &TipTrajectory,
-    resolver: ResolverConfig,
-    smc: SmcConfig,
-    loop_config: LoopConfig,
+    mut cl: ClosedLoop,
     duration: f64,
     record_every: usize,
     jp_weights: &IndexWeights,
@@ -465,8 +409,8 @@ pub fn run_custom(
     let n = nominal.ndof();
     let nj = nominal.njoints();
     let nk = nominal.thrusters.len();
-    let own_weights = resolver.weights.clone();
-    let mut cl = ClosedLoop::new(plant, nominal, resolver, smc, loop_config)?;
+    let own_weights = cl.reference.resolver.config.weights.clone();
+    let loop_config = cl.config;
     let mut state = plant_start.clone();
     cl.reset(nominal, start, traj, 0.0)?;
     let mut yard = PerformanceIndex::new(nominal, jp_weights.clone())?;
