@@ -17,6 +17,7 @@ pub mod linalg;
 pub mod model;
 pub mod paper;
 pub mod spatial;
+pub mod state;
 
 pub use dynamics::data::Data;
 pub use error::{DynamicsError, ModelError};

@@ -13,7 +13,7 @@
 //! nominal model (it does not know the payload).
 
 use crate::control::trajectory::TipTrajectory;
-use crate::env::{self as task, ActionMode, TaskConfig, INFO_FIELDS};
+use crate::env::{self, ActionMode, TaskConfig, INFO_FIELDS};
 use crate::error::TaskError;
 use crate::integrate::State;
 use crate::model::Model;
@@ -105,13 +105,13 @@ impl Batch {
         } else {
             vec![None; num_envs]
         };
-        let obs_dim = task::obs_layout(&model, action_dim)
+        let obs_dim = env::obs_layout(&model, action_dim)
             .last()
             .map_or(0, |(_, at, len)| at + len);
-        let (obs_low, obs_high) = task::obs_bounds(&model, &cfg, action_dim);
+        let (obs_low, obs_high) = env::obs_bounds(&model, &cfg, action_dim);
         let power_scale = cfg
             .power_scale
-            .unwrap_or_else(|| task::default_power_scale(&model));
+            .unwrap_or_else(|| env::default_power_scale(&model));
         let meta = Meta {
             time: 0.0,
             steps: 0,

@@ -11,7 +11,7 @@ use crate::control::trajectory::{rotation_vector, TimeScaling, TipTarget, TipTra
 use crate::control::Controller;
 use crate::dynamics::kinematics;
 use crate::energy::EnergyMeter;
-use crate::env::{self as task, ActionMode, TaskConfig};
+use crate::env::{self, ActionMode, TaskConfig};
 use crate::integrate::{Integrator, State, Stepper};
 use crate::model::Model;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -117,7 +117,7 @@ pub(crate) fn store(w: &Worker, env: &mut Slots<'_>) {
 
 /// New episode: draw, vary the model, start level at rest at the origin, build the line.
 pub(crate) fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_>) {
-    let draw = task::draw_episode(cfg, base, &mut env.slots.meta.rng, env.slots.q);
+    let draw = env::draw_episode(cfg, base, &mut env.slots.meta.rng, env.slots.q);
     env.model.apply_variation(base, &draw.variation);
     env.slots.pos.fill(0.0);
     env.slots.att.copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
@@ -412,11 +412,11 @@ impl Energy {
     }
 }
 
-pub(crate) const INFO_TIP: usize = task::info_index("tip_error");
+pub(crate) const INFO_TIP: usize = env::info_index("tip_error");
 
-pub(crate) const INFO_ORIENTATION: usize = task::info_index("orientation_error");
+pub(crate) const INFO_ORIENTATION: usize = env::info_index("orientation_error");
 
-pub(crate) const INFO_SUCCESS: usize = task::info_index("is_success");
+pub(crate) const INFO_SUCCESS: usize = env::info_index("is_success");
 
 /// Why a step may end an episode besides the task's own conditions.
 #[derive(Clone, Copy, Debug, Default)]
@@ -461,17 +461,17 @@ pub(crate) fn observe(
     let (cg0, cb0) = kinematics::centers(nominal, data);
     let d_obs = cg0 - cb0;
     let eta = s.eta_for(model);
-    let (jp1, jp2, jp3) = task::index_terms(model, &d, s.q.as_slice(), eta[3], eta[4]);
+    let (jp1, jp2, jp3) = env::index_terms(model, &d, s.q.as_slice(), eta[3], eta[4]);
     let joint_activation = model
         .joints
         .iter()
         .zip(s.q.iter())
         .map(|(j, q)| {
             let q_j = (2.0 * q - (j.upper + j.lower)) / (j.upper - j.lower);
-            task::joint_activation(q_j, cfg.jl_buffer)
+            env::joint_activation(q_j, cfg.jl_buffer)
         })
         .fold(0.0, f64::max);
-    let inputs = task::RewardInputs {
+    let inputs = env::RewardInputs {
         track2: ep.norm_squared() + (cfg.orientation_scale * er.norm()).powi(2),
         energy: energy.total(),
         roll: eta[3],
@@ -479,14 +479,14 @@ pub(crate) fn observe(
         joint_activation,
         jp1,
     };
-    let terms = task::reward_terms(cfg, sh.power_scale, &inputs);
+    let terms = env::reward_terms(cfg, sh.power_scale, &inputs);
     let e6 = [ep.x, ep.y, ep.z, er.x, er.y, er.z];
     let nf = model.nfree_vehicle();
     let n = model.njoints();
     let mut at = 0;
     let mut put = |x: f64, noisy: bool, rng: &mut Pcg64Mcg| {
         let noise = if noisy && cfg.obs_noise > 0.0 {
-            cfg.obs_noise * task::normal(rng)
+            cfg.obs_noise * env::normal(rng)
         } else {
             0.0
         };

@@ -1,0 +1,391 @@
+//! The task's settings (`TaskConfig`, every make-kwarg with its default), the action modes,
+//! and one episode's random draws.
+
+use crate::control::builder::Method;
+use crate::error::TaskError;
+use crate::model::{Model, Variation};
+use nalgebra::Vector3;
+use rand::RngExt;
+use rand_pcg::Pcg64Mcg;
+
+/// How actions in [−1, 1] become generalised forces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionMode {
+    /// Thruster commands then joint torques, each scaled to its limit.
+    Torque,
+    /// Added (same scaling times `residual_scale`) to the paper's SMC + redundancy output.
+    Residual,
+    /// The null-space velocity γ of the redundancy resolution (ndof, scaled by
+    /// `nullspace_scale`), tracked by the SMC.
+    Nullspace,
+}
+
+impl std::str::FromStr for ActionMode {
+    type Err = crate::error::UnknownName;
+    fn from_str(s: &str) -> Result<Self, crate::error::UnknownName> {
+        match s {
+            "torque" => Ok(Self::Torque),
+            "residual" => Ok(Self::Residual),
+            "nullspace" => Ok(Self::Nullspace),
+            _ => Err(crate::error::UnknownName::new(
+                "action_mode",
+                s,
+                "\"torque\", \"residual\" or \"nullspace\"",
+            )),
+        }
+    }
+}
+
+/// Every setting of the task, with the defaults of `UVMS-v0` (each a make-kwarg).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaskConfig {
+    /// Control period, s (20 ms, as Reacher-v5).
+    pub control_dt: f64,
+    /// RK4 physics steps per control step.
+    pub substeps: usize,
+    /// Episode length, s (truncation).
+    pub episode_seconds: f64,
+    /// Tip-goal offsets from the start tip pose, earth frame: x, y (6-DOF only), z (m) and
+    /// the tip pitch change (rad). The paper's task is Δx = 3, Δz = 2, +20°.
+    pub dx_range: [f64; 2],
+    pub dy_range: [f64; 2],
+    pub dz_range: [f64; 2],
+    pub dpitch_range: [f64; 2],
+    /// Duration of the straight-line motion, s (the paper: 6 s); then the goal is held.
+    pub duration_range: [f64; 2],
+    /// Start joint angles drawn uniformly from the middle `start_joint_fraction` of each
+    /// joint's range.
+    pub start_joint_fraction: f64,
+    /// Payload mass range, kg (the paper's unknown object: 10 kg), and its density, kg/m³.
+    pub payload_range: [f64; 2],
+    pub payload_density: f64,
+    /// Domain randomisation of hydrodynamics: vehicle damping ×, log-uniform in
+    /// [1/√8, √8] (published sets for one vehicle differ by up to 8x); added mass ×
+    /// U[0.8, 1.2]; link C_d × U[0.7, 1.4].
+    pub randomize_hydrodynamics: bool,
+    /// Largest current speed, m/s: uniform direction in the plane of the free translations
+    /// (earth x-z for the planar model, x-y for 6-DOF), uniform magnitude.
+    pub max_current: f64,
+    /// Standard deviation of Gaussian noise on the measured part of the observation
+    /// (pose, velocities, joints), SI units.
+    pub obs_noise: f64,
+    pub action_mode: ActionMode,
+    /// Residual actions are scaled by this fraction of the actuator limits.
+    pub residual_scale: f64,
+    /// Null-space actions are scaled to this γ magnitude (per component, SI).
+    pub nullspace_scale: f64,
+    /// Reward weights (relative: the reward is their weighted mean, see [`reward_terms`]) of
+    /// tracking, actuator energy, attitude (J_p3), joint-limit proximity and restoring
+    /// moment (J_p1).
+    pub w_track: f64,
+    pub w_energy: f64,
+    pub w_att: f64,
+    pub w_jl: f64,
+    pub w_rm: f64,
+    /// σ_t, m: the tracking term's scale (the paper's controller tracks to about 1 mm).
+    pub track_scale: f64,
+    /// P_ref, W: the energy term's scale, the actuator power typical of the paper's
+    /// controller on this task (`None`: [`default_power_scale`] of the model).
+    pub power_scale: Option<f64>,
+    /// σ_a, rad: the attitude term's scale (10°).
+    pub attitude_scale: f64,
+    /// β ∈ [0, 1): the joint-limit term is zero while every normalised joint position
+    /// |q_J| ≤ β and rises to 1 at a limit.
+    pub jl_buffer: f64,
+    /// s_rm, m²: the restoring-moment term's scale (½ (5 cm)²).
+    pub rm_scale: f64,
+    /// Success: the episode runs to its time limit and ends with the tip within this
+    /// distance (m) and rotation (rad) of the goal.
+    pub success_position: f64,
+    pub success_orientation: f64,
+    /// Length that turns orientation error (rad) into tracking error (m).
+    pub orientation_scale: f64,
+    /// Termination: tip position error beyond this, m.
+    pub max_tip_error: f64,
+    /// Termination: any |ζ| component beyond this, SI.
+    pub max_speed: f64,
+    /// Period of the paper's controller (SMC + redundancy resolution) inside one control
+    /// step in the `residual` and `nullspace` modes, s: it needs ≤ 2 ms (see
+    /// `docs/paper-reproduction.md`), so it runs as an inner loop.
+    pub controller_dt: f64,
+    /// RK4 physics steps per controller period in those modes.
+    pub controller_substeps: usize,
+    /// Keep the controller's reference in `torque` mode too, so that the SMC policy can
+    /// act (its action is then held for a whole control step).
+    pub controller: bool,
+    /// The controller's trajectory generator: the paper's proposed index (default), its
+    /// horizontal-J_p1 variant, Han's index or inverse kinematics only.
+    pub controller_index: Method,
+    /// The controller's joint-limit buffer (β, w) added to its index
+    /// ([`crate::control::redundancy::LimitBuffer`]; w = 0 turns it off, leaving the paper's index):
+    /// the episode ends at a joint limit, and the paper's quadratic J_p2 alone lets about
+    /// 6 % of the default episodes reach one.
+    pub limit_buffer_start: f64,
+    pub limit_buffer_weight: f64,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        let deg = std::f64::consts::PI / 180.0;
+        Self {
+            control_dt: 0.02,
+            substeps: 2,
+            episode_seconds: 10.0,
+            dx_range: [-3.0, 3.0],
+            dy_range: [-1.0, 1.0],
+            dz_range: [-2.0, 2.0],
+            dpitch_range: [-20.0 * deg, 20.0 * deg],
+            duration_range: [4.0, 8.0],
+            start_joint_fraction: 0.8,
+            payload_range: [0.0, 10.0],
+            payload_density: 5000.0,
+            randomize_hydrodynamics: false,
+            max_current: 0.0,
+            obs_noise: 0.0,
+            action_mode: ActionMode::Torque,
+            residual_scale: 0.2,
+            nullspace_scale: 2.0,
+            w_track: 1.0,
+            w_energy: 0.25,
+            w_att: 0.25,
+            w_jl: 0.25,
+            w_rm: 0.0,
+            track_scale: 1e-3,
+            power_scale: None,
+            attitude_scale: 10.0 * deg,
+            jl_buffer: 0.8,
+            rm_scale: 1.25e-3,
+            success_position: 0.01,
+            success_orientation: 2.0 * deg,
+            orientation_scale: 0.3,
+            max_tip_error: 2.0,
+            max_speed: 20.0,
+            controller_dt: 0.002,
+            controller_substeps: 1,
+            controller: false,
+            controller_index: Method::Proposed,
+            limit_buffer_start: 0.8,
+            limit_buffer_weight: 0.05,
+        }
+    }
+}
+
+impl TaskConfig {
+    /// Check every setting; the message names the field and the expected form.
+    pub fn validate(&self) -> Result<(), TaskError> {
+        let pos = |name: &str, x: f64| {
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(TaskError::invalid(
+                    name,
+                    format!("expected a finite number > 0, got {x}"),
+                ))
+            }
+        };
+        let nonneg = |name: &str, x: f64| {
+            if x.is_finite() && x >= 0.0 {
+                Ok(())
+            } else {
+                Err(TaskError::invalid(
+                    name,
+                    format!("expected a finite number >= 0, got {x}"),
+                ))
+            }
+        };
+        let range = |name: &str, r: [f64; 2]| {
+            if r[0].is_finite() && r[1].is_finite() && r[0] <= r[1] {
+                Ok(())
+            } else {
+                Err(TaskError::invalid(
+                    name,
+                    format!("expected [low, high] with low <= high, got {r:?}"),
+                ))
+            }
+        };
+        pos("control_dt", self.control_dt)?;
+        if self.substeps == 0 {
+            return Err(TaskError::invalid("substeps", "expected an integer >= 1"));
+        }
+        pos("episode_seconds", self.episode_seconds)?;
+        range("dx_range", self.dx_range)?;
+        range("dy_range", self.dy_range)?;
+        range("dz_range", self.dz_range)?;
+        range("dpitch_range", self.dpitch_range)?;
+        range("duration_range", self.duration_range)?;
+        pos("duration_range[0]", self.duration_range[0])?;
+        if !(self.start_joint_fraction >= 0.0 && self.start_joint_fraction < 1.0) {
+            return Err(TaskError::invalid(
+                "start_joint_fraction",
+                format!(
+                    "expected a number in [0, 1), got {}",
+                    self.start_joint_fraction
+                ),
+            ));
+        }
+        range("payload_range", self.payload_range)?;
+        nonneg("payload_range[0]", self.payload_range[0])?;
+        pos("payload_density", self.payload_density)?;
+        nonneg("max_current", self.max_current)?;
+        nonneg("obs_noise", self.obs_noise)?;
+        nonneg("residual_scale", self.residual_scale)?;
+        nonneg("nullspace_scale", self.nullspace_scale)?;
+        for (n, w) in [
+            ("w_track", self.w_track),
+            ("w_energy", self.w_energy),
+            ("w_att", self.w_att),
+            ("w_jl", self.w_jl),
+            ("w_rm", self.w_rm),
+            ("orientation_scale", self.orientation_scale),
+        ] {
+            nonneg(n, w)?;
+        }
+        if self.weight_sum() <= 0.0 {
+            return Err(TaskError::invalid(
+                "w_track, w_energy, w_att, w_jl, w_rm",
+                "expected at least one weight > 0",
+            ));
+        }
+        pos("track_scale", self.track_scale)?;
+        if let Some(p) = self.power_scale {
+            pos("power_scale", p)?;
+        }
+        pos("attitude_scale", self.attitude_scale)?;
+        if !(self.jl_buffer >= 0.0 && self.jl_buffer < 1.0) {
+            return Err(TaskError::invalid(
+                "jl_buffer",
+                format!("expected a number in [0, 1), got {}", self.jl_buffer),
+            ));
+        }
+        pos("rm_scale", self.rm_scale)?;
+        pos("success_position", self.success_position)?;
+        pos("success_orientation", self.success_orientation)?;
+        pos("max_tip_error", self.max_tip_error)?;
+        pos("max_speed", self.max_speed)?;
+        pos("controller_dt", self.controller_dt)?;
+        if self.controller_substeps == 0 {
+            return Err(TaskError::invalid(
+                "controller_substeps",
+                "expected an integer >= 1",
+            ));
+        }
+        if !(self.limit_buffer_start >= 0.0 && self.limit_buffer_start < 1.0) {
+            return Err(TaskError::invalid(
+                "limit_buffer_start",
+                format!(
+                    "expected a number in [0, 1), got {}",
+                    self.limit_buffer_start
+                ),
+            ));
+        }
+        nonneg("limit_buffer_weight", self.limit_buffer_weight)?;
+        let inner = self.control_dt / self.controller_dt;
+        if (inner - inner.round()).abs() > 1e-9 * inner || inner.round() < 1.0 {
+            return Err(TaskError::invalid(
+                "controller_dt",
+                format!(
+                    "expected control_dt / controller_dt to be a whole number >= 1, got {inner}"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Controller periods per control step.
+    pub fn inner_steps(&self) -> usize {
+        (self.control_dt / self.controller_dt).round().max(1.0) as usize
+    }
+
+    /// Whether the environments carry the paper's controller.
+    pub fn uses_controller(&self) -> bool {
+        self.controller || self.action_mode != ActionMode::Torque
+    }
+
+    /// Action dimension for `model`: thrusters + joints, or ndof for `nullspace`.
+    pub fn action_dim(&self, model: &Model) -> usize {
+        match self.action_mode {
+            ActionMode::Nullspace => model.ndof(),
+            _ => model.thrusters.len() + model.njoints(),
+        }
+    }
+
+    /// Σ of the reward weights.
+    pub fn weight_sum(&self) -> f64 {
+        self.w_track + self.w_energy + self.w_att + self.w_jl + self.w_rm
+    }
+
+    /// Control steps per episode.
+    pub fn max_steps(&self) -> u64 {
+        (self.episode_seconds / self.control_dt).round().max(1.0) as u64
+    }
+}
+
+/// Uniform draw in [r0, r1] (exactly r0 when the range is a point).
+pub fn uniform(rng: &mut Pcg64Mcg, r: [f64; 2]) -> f64 {
+    r[0] + (r[1] - r[0]) * rng.random::<f64>()
+}
+
+/// Standard normal draw (Box–Muller on two uniforms; deterministic per stream).
+pub fn normal(rng: &mut Pcg64Mcg) -> f64 {
+    let u1 = 1.0 - rng.random::<f64>();
+    let u2 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// One episode's random draws: start joints, goal line offsets, the model variation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeDraw {
+    pub variation: Variation,
+    pub dp: Vector3<f64>,
+    pub dpitch: f64,
+    pub duration: f64,
+}
+
+/// Draw an episode for `model` into `q0` (joint angles) and the returned draw, in a fixed
+/// order so that an environment's episodes depend only on its own stream.
+pub fn draw_episode(
+    cfg: &TaskConfig,
+    model: &Model,
+    rng: &mut Pcg64Mcg,
+    q0: &mut [f64],
+) -> EpisodeDraw {
+    for (q, j) in q0.iter_mut().zip(model.joints.iter()) {
+        let mid = 0.5 * (j.lower + j.upper);
+        let half = 0.5 * (j.upper - j.lower) * cfg.start_joint_fraction;
+        *q = uniform(rng, [mid - half, mid + half]);
+    }
+    let six = model.free_vehicle.contains(&1);
+    let dx = uniform(rng, cfg.dx_range);
+    let dy = if six { uniform(rng, cfg.dy_range) } else { 0.0 };
+    let dz = uniform(rng, cfg.dz_range);
+    let dpitch = uniform(rng, cfg.dpitch_range);
+    let duration = uniform(rng, cfg.duration_range);
+    let payload_mass = uniform(rng, cfg.payload_range);
+    let mut variation = Variation {
+        payload_mass,
+        payload_volume: payload_mass / cfg.payload_density,
+        ..Variation::default()
+    };
+    if cfg.randomize_hydrodynamics {
+        let l8 = 8f64.ln();
+        variation.damping_scale = (uniform(rng, [-0.5 * l8, 0.5 * l8])).exp();
+        variation.added_mass_scale = uniform(rng, [0.8, 1.2]);
+        variation.link_drag_scale = uniform(rng, [0.7, 1.4]);
+    }
+    if cfg.max_current > 0.0 {
+        let ang = uniform(rng, [0.0, 2.0 * std::f64::consts::PI]);
+        let mag = uniform(rng, [0.0, cfg.max_current]);
+        let (c, s) = (ang.cos() * mag, ang.sin() * mag);
+        variation.current = if six {
+            Vector3::new(c, s, 0.0)
+        } else {
+            Vector3::new(c, 0.0, s)
+        };
+    }
+    EpisodeDraw {
+        variation,
+        dp: Vector3::new(dx, dy, dz),
+        dpitch,
+        duration,
+    }
+}
