@@ -28,9 +28,20 @@ impl ModelError {
     }
 }
 
+/// A value given to an API function that is not what it must be: `field` names it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct ArgumentError {
+    pub field: String,
+    pub message: String,
+}
+
 /// Failure of a dynamics evaluation (never a panic).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DynamicsError {
+    /// A step split into no substeps.
+    #[error("substeps: expected an integer >= 1, got 0")]
+    NoSubsteps,
     #[error("the mass matrix is not positive definite at this configuration")]
     NotPositiveDefinite,
     #[error("the state became non-finite")]

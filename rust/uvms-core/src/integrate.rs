@@ -152,8 +152,11 @@ impl Stepper {
         substeps: usize,
         scheme: Integrator,
     ) -> Result<(), DynamicsError> {
-        let h = dt / substeps.max(1) as f64;
-        for _ in 0..substeps.max(1) {
+        if substeps == 0 {
+            return Err(DynamicsError::NoSubsteps);
+        }
+        let h = dt / substeps as f64;
+        for _ in 0..substeps {
             self.step(model, state, tau, h, scheme)?;
         }
         Ok(())

@@ -69,33 +69,14 @@ fn rot_arg(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Matrix3<f64>> {
 /// η as 6-vector from 6 values or the free subset.
 fn eta_arg(model: &Model, obj: &Bound<'_, PyAny>, field: &str) -> PyResult<[f64; 6]> {
     let nf = model.nfree_vehicle();
-    let mut lens = vec![6];
-    if nf != 6 {
-        lens.push(nf);
-    }
+    let lens: Vec<usize> = if nf == 6 { vec![6] } else { vec![6, nf] };
     let v = vec_arg(
         obj,
         field,
         &lens,
         "vehicle pose [x, y, z, phi, theta, psi] (m, rad, earth frame NED) or its free subset",
     )?;
-    let mut eta = [0.0; 6];
-    if v.len() == 6 {
-        eta.copy_from_slice(&v);
-        if let Some(i) = (3..6).find(|i| !model.free_vehicle.contains(i) && eta[*i] != 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "{field}: element {i} ({}) is {} but that rotation is not free in model '{}' (expected 0)",
-                ["x", "y", "z", "phi", "theta", "psi"][i],
-                eta[i],
-                model.spec.name
-            )));
-        }
-    } else {
-        for (k, &i) in model.free_vehicle.iter().enumerate() {
-            eta[i] = v[k];
-        }
-    }
-    Ok(eta)
+    Ok(model.full_eta(&v, field).py()?.0)
 }
 
 fn q_arg(model: &Model, obj: &Bound<'_, PyAny>, field: &str) -> PyResult<Vec<f64>> {

@@ -3,7 +3,9 @@
 
 use pyo3::exceptions::PyValueError;
 use pyo3::PyErr;
-use uvms_core::error::{ControlError, DynamicsError, ModelError, TaskError, UnknownName};
+use uvms_core::error::{
+    ArgumentError, ControlError, DynamicsError, ModelError, TaskError, UnknownName,
+};
 
 /// Any error of the core.
 pub(crate) enum CoreError {
@@ -12,6 +14,7 @@ pub(crate) enum CoreError {
     Control(ControlError),
     Task(TaskError),
     Name(UnknownName),
+    Argument(ArgumentError),
 }
 
 macro_rules! from {
@@ -23,7 +26,14 @@ macro_rules! from {
         }
     )*};
 }
-from!(ModelError => Model, DynamicsError => Dynamics, ControlError => Control, TaskError => Task, UnknownName => Name);
+from!(
+    ModelError => Model,
+    DynamicsError => Dynamics,
+    ControlError => Control,
+    TaskError => Task,
+    UnknownName => Name,
+    ArgumentError => Argument
+);
 
 impl CoreError {
     /// The message the Python user reads.
@@ -38,6 +48,7 @@ impl CoreError {
             CoreError::Control(e) => e.to_string(),
             CoreError::Task(e) => e.to_string(),
             CoreError::Name(e) => e.to_string(),
+            CoreError::Argument(e) => e.to_string(),
         }
     }
 }

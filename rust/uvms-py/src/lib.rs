@@ -128,27 +128,7 @@ impl PyModel {
             names.join(", ")
         );
         let v = vec_arg(obj, "eta", &lens, &what)?;
-        let mut eta = [0.0; 6];
-        if v.len() == 6 {
-            eta.copy_from_slice(&v);
-            let fixed_rot: Vec<usize> = (3..6)
-                .filter(|i| !self.model.free_vehicle.contains(i))
-                .collect();
-            if let Some(&i) = fixed_rot.iter().find(|&&i| eta[i] != 0.0) {
-                return Err(PyValueError::new_err(format!(
-                    "eta: element {i} ({}) is {} but that rotation is not free in model '{}' (expected 0)",
-                    ["x", "y", "z", "phi", "theta", "psi"][i],
-                    eta[i],
-                    self.model.spec.name
-                )));
-            }
-            Ok((eta, true))
-        } else {
-            for (k, &i) in self.model.free_vehicle.iter().enumerate() {
-                eta[i] = v[k];
-            }
-            Ok((eta, false))
-        }
+        self.model.full_eta(&v, "eta").py()
     }
 
     fn q_arg(&self, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {

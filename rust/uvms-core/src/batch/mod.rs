@@ -63,7 +63,7 @@ pub struct StepBuffers<'a> {
 pub struct Batch {
     cfg: TaskConfig,
     autoreset: Autoreset,
-    base: Model,
+    nominal: Model,
     arrays: Arrays,
     /// The threads and their scratch.
     sched: Scheduler,
@@ -137,7 +137,7 @@ impl Batch {
                 controllers,
                 meta,
             },
-            base: model,
+            nominal: model,
             cfg,
             autoreset,
             obs_dim,
@@ -164,7 +164,7 @@ impl Batch {
         &self.cfg
     }
     pub fn model(&self) -> &Model {
-        &self.base
+        &self.nominal
     }
     pub fn autoreset(&self) -> Autoreset {
         self.autoreset
@@ -176,7 +176,7 @@ impl Batch {
 
     /// The state of environment `i`: (η (6), q (n), ζ (ndof), time s, tip line).
     pub fn env_state(&self, i: usize) -> (State, f64, TipTrajectory) {
-        let (n, nd) = (self.base.njoints(), self.base.ndof());
+        let (n, nd) = (self.nominal.njoints(), self.nominal.ndof());
         let ar = &self.arrays;
         let a = &ar.att[4 * i..4 * i + 4];
         let s = State {
@@ -190,7 +190,7 @@ impl Batch {
 
     /// Thrusts (N) applied to environment `i` in its last step.
     pub fn env_thrust(&self, i: usize) -> &[f64] {
-        let k = self.base.thrusters.len();
+        let k = self.nominal.thrusters.len();
         &self.arrays.thrust[k * i..k * (i + 1)]
     }
 
@@ -234,15 +234,15 @@ impl Batch {
         }
         let sh = Shared {
             cfg: &self.cfg,
-            base: &self.base,
+            nominal: &self.nominal,
             autoreset: self.autoreset,
             obs_low: &self.obs_low,
             obs_high: &self.obs_high,
             power_scale: self.power_scale,
         };
         let od = self.obs_dim;
-        let (n, nd, na) = (self.base.njoints(), self.base.ndof(), self.action_dim);
-        let envs = self.arrays.views(n, nd, na, self.base.thrusters.len());
+        let (n, nd, na) = (self.nominal.njoints(), self.nominal.ndof(), self.action_dim);
+        let envs = self.arrays.views(n, nd, na, self.nominal.thrusters.len());
         let items = envs
             .zip(obs.par_chunks_mut(od))
             .zip(info.par_chunks_mut(NINFO))
@@ -255,7 +255,7 @@ impl Batch {
                 if let Some(Some(s)) = seeds.get(i) {
                     env.slots.meta.rng = Pcg64Mcg::seed_from_u64(*s);
                 }
-                reset_env(sh.cfg, sh.base, w, &mut env);
+                reset_env(sh.cfg, sh.nominal, w, &mut env);
                 observe(
                     &sh,
                     w,
@@ -311,16 +311,16 @@ impl Batch {
         }
         let sh = Shared {
             cfg: &self.cfg,
-            base: &self.base,
+            nominal: &self.nominal,
             autoreset: self.autoreset,
             obs_low: &self.obs_low,
             obs_high: &self.obs_high,
             power_scale: self.power_scale,
         };
         let (nj, nd, nt) = (
-            self.base.njoints(),
-            self.base.ndof(),
-            self.base.thrusters.len(),
+            self.nominal.njoints(),
+            self.nominal.ndof(),
+            self.nominal.thrusters.len(),
         );
         let dims = (nj, nd, na, nt, od);
         let a = &mut self.arrays;
@@ -360,12 +360,12 @@ impl Batch {
                 format!("expected {} values", n * na),
             ));
         }
-        let base = &self.base;
-        let (nj, nd, nt) = (base.njoints(), base.ndof(), base.thrusters.len());
+        let nominal = &self.nominal;
+        let (nj, nd, nt) = (nominal.njoints(), nominal.ndof(), nominal.thrusters.len());
         let envs = self.arrays.views(nj, nd, na, nt);
         self.sched
             .for_each(envs.zip(out.par_chunks_mut(na)), |(mut env, row), w| {
-                controller_action(base, w, &mut env, row)
+                controller_action(nominal, w, &mut env, row)
             });
         Ok(())
     }

@@ -33,7 +33,7 @@ pub(crate) struct Meta {
 pub(crate) struct Shared<'a> {
     pub(crate) cfg: &'a TaskConfig,
     /// The nominal model (no random payload or variation).
-    pub(crate) base: &'a Model,
+    pub(crate) nominal: &'a Model,
     pub(crate) autoreset: Autoreset,
     /// Observation bounds: every emitted observation is clipped into them.
     pub(crate) obs_low: &'a [f32],
@@ -116,9 +116,9 @@ pub(crate) fn store(w: &Worker, env: &mut Slots<'_>) {
 }
 
 /// New episode: draw, vary the model, start level at rest at the origin, build the line.
-pub(crate) fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mut EnvMut<'_>) {
-    let draw = env::draw_episode(cfg, base, &mut env.slots.meta.rng, env.slots.q);
-    env.model.apply_variation(base, &draw.variation);
+pub(crate) fn reset_env(cfg: &TaskConfig, nominal: &Model, w: &mut Worker, env: &mut EnvMut<'_>) {
+    let draw = env::draw_episode(cfg, nominal, &mut env.slots.meta.rng, env.slots.q);
+    env.model.apply_variation(nominal, &draw.variation);
     env.slots.pos.fill(0.0);
     env.slots.att.copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
     env.slots.zeta.fill(0.0);
@@ -148,7 +148,10 @@ pub(crate) fn reset_env(cfg: &TaskConfig, base: &Model, w: &mut Worker, env: &mu
         cl.set_gamma(&w.tau);
         // The reference starts at the plant's start (at rest); a failure here can only come
         // from a degenerate model and leaves the controller idle (its output zero).
-        if cl.reset(base, &w.state, &env.slots.meta.line, 0.0).is_err() {
+        if cl
+            .reset(nominal, &w.state, &env.slots.meta.line, 0.0)
+            .is_err()
+        {
             cl.actuators_mut().1.fill(0.0);
         }
     }
@@ -184,7 +187,7 @@ pub(crate) fn step_env(
     let cfg = sh.cfg;
     *row.ended = false;
     if env.slots.meta.needs_reset {
-        reset_env(cfg, sh.base, w, env);
+        reset_env(cfg, sh.nominal, w, env);
         observe(
             sh,
             w,
@@ -216,7 +219,7 @@ pub(crate) fn step_env(
             let r = torque_step(cfg, w, model, act, env.slots.thrust);
             if let (Some(cl), true) = (cl, r.0) {
                 // Keep the SMC policy's reference in step with the plant.
-                let _ = cl.advance_reference(sh.base, &line, cfg.control_dt);
+                let _ = cl.advance_reference(sh.nominal, &line, cfg.control_dt);
             }
             r
         }
@@ -246,7 +249,7 @@ pub(crate) fn step_env(
         .slots
         .q
         .iter()
-        .zip(sh.base.joints.iter())
+        .zip(sh.nominal.joints.iter())
         .any(|(q, j)| *q < j.lower || *q > j.upper);
     *row.terminated =
         flags.diverged || flags.speed_exceeded || tip_error > cfg.max_tip_error || joints_out;
@@ -265,7 +268,7 @@ pub(crate) fn step_env(
                 row.final_obs.copy_from_slice(row.obs);
                 row.final_info.copy_from_slice(row.info);
                 *row.ended = true;
-                reset_env(cfg, sh.base, w, env);
+                reset_env(cfg, sh.nominal, w, env);
                 observe(
                     sh,
                     w,
@@ -361,7 +364,7 @@ pub(crate) fn controlled_step(
             }
             cl.set_gamma(&w.tau);
         }
-        if cl.control(sh.base, &w.state).is_err() {
+        if cl.control(sh.nominal, &w.state).is_err() {
             ok = false;
             break;
         }
@@ -378,7 +381,7 @@ pub(crate) fn controlled_step(
             }
             model.thrusters.wrench(out_thrust, &mut out_tau[..nf]);
         }
-        if cl.advance(model, sh.base, &mut w.state, line).is_err() {
+        if cl.advance(model, sh.nominal, &mut w.state, line).is_err() {
             ok = false;
             break;
         }
@@ -439,7 +442,7 @@ pub(crate) fn observe(
     energy: Energy,
     flags: Flags,
 ) -> f64 {
-    let (cfg, nominal) = (sh.cfg, sh.base);
+    let (cfg, nominal) = (sh.cfg, sh.nominal);
     debug_assert!(
         w.state.q.as_slice() == &*env.slots.q && w.state.zeta.as_slice() == &*env.slots.zeta
     );
@@ -550,7 +553,7 @@ pub(crate) fn observe(
 /// action row (thrusts over their limits, joint torques over theirs, in [−1, 1]); zeros
 /// without a controller or when it fails.
 pub(crate) fn controller_action(
-    base: &Model,
+    nominal: &Model,
     w: &mut Worker,
     env: &mut EnvMut<'_>,
     row: &mut [f32],
@@ -560,7 +563,7 @@ pub(crate) fn controller_action(
     let Some(cl) = env.slots.controller.as_mut() else {
         return;
     };
-    if cl.control(base, &w.state).is_err() {
+    if cl.control(nominal, &w.state).is_err() {
         return;
     }
     let model: &Model = &*env.model;

@@ -10,7 +10,7 @@ pub mod presets;
 pub mod spec;
 pub mod thrusters;
 
-use crate::error::ModelError;
+use crate::error::{ArgumentError, ModelError};
 use crate::model::hydro::{cylinder_added_mass, Cylinder};
 use crate::model::spec::ModelSpec;
 use crate::model::thrusters::{Thruster, Thrusters};
@@ -473,6 +473,42 @@ impl Model {
     }
 
     /// Number of joints n.
+    /// η = [x, y, z, φ, θ, ψ] (m, rad) from 6 values or from the free DOFs' values alone
+    /// (`values`), and whether all 6 were given. Six values must leave the rotations that
+    /// are not free at 0. `field` names the argument in the error.
+    pub fn full_eta(&self, values: &[f64], field: &str) -> Result<([f64; 6], bool), ArgumentError> {
+        const NAMES: [&str; 6] = ["x", "y", "z", "phi", "theta", "psi"];
+        let nf = self.nfree_vehicle();
+        let mut eta = [0.0; 6];
+        if values.len() == 6 {
+            eta.copy_from_slice(values);
+            if let Some(i) = (3..6).find(|i| !self.free_vehicle.contains(i) && eta[*i] != 0.0) {
+                return Err(ArgumentError {
+                    field: field.into(),
+                    message: format!(
+                        "element {i} ({}) is {} but that rotation is not free in model '{}' \
+                         (expected 0)",
+                        NAMES[i], eta[i], self.spec.name
+                    ),
+                });
+            }
+            Ok((eta, true))
+        } else if values.len() == nf {
+            for (k, &i) in self.free_vehicle.iter().enumerate() {
+                eta[i] = values[k];
+            }
+            Ok((eta, false))
+        } else {
+            Err(ArgumentError {
+                field: field.into(),
+                message: format!(
+                    "expected 6 values or the {nf} free ones, got {}",
+                    values.len()
+                ),
+            })
+        }
+    }
+
     pub fn njoints(&self) -> usize {
         self.joints.len()
     }

@@ -125,7 +125,7 @@ pub struct RedundancyResolver {
     pub index: PerformanceIndex,
     /// Compute σ_min for [`ResolveInfo::sigma_min`] at every resolve (default). When
     /// `false`, it is computed only where the damping needs it (σ_min < σ₀) and reported
-    /// as NaN elsewhere: an eigen-decomposition per resolve was 40 % of a controller step,
+    /// as NaN elsewhere: the eigen-decomposition it needs is most of a resolve's cost,
     /// and the batch's controllers do not report it. The result ζ_d is the same.
     pub sigma_min_always: bool,
     rows: Vec<usize>,
