@@ -65,6 +65,7 @@ def tiny_run(tmp_path_factory) -> Path:
 def test_training_run_folder_records_how_it_was_made(tiny_run):
     for name in ("command.txt", "args.yml", "config.yml", "meta.json", "eval.csv", "model.zip"):
         assert (tiny_run / name).is_file(), name
+    assert (tiny_run / "best" / "model.zip").is_file()
     assert (tiny_run / "vecnormalize.pkl").is_file()
     assert sorted(p.name for p in (tiny_run / "checkpoints").iterdir()) == [
         "model_1024_steps.zip",
@@ -89,9 +90,13 @@ def test_exported_policy_acts_as_the_trained_model(tiny_run):
 
     policy = policies.load(tiny_run)
     assert policy.env_kwargs["action_mode"] == "residual"
+    # The run's policy is its best by held-out return (kept in best/).
+    assert policy.metadata["exported"]["policy"] == "best"
+    best = json.loads((tiny_run / "meta.json").read_text())["best"]
+    assert policy.metadata["exported"]["timesteps"] == best["timesteps"]
     env = train.make_env("UVMS-v0", 2, policy.env_kwargs, 0, 1, None)
-    vecnorm = VecNormalize.load(str(tiny_run / "vecnormalize.pkl"), env)
-    model = PPO.load(tiny_run / "model.zip", device="cpu")
+    vecnorm = VecNormalize.load(str(tiny_run / "best" / "vecnormalize.pkl"), env)
+    model = PPO.load(tiny_run / "best" / "model.zip", device="cpu")
     rng = np.random.default_rng(0)
     obs = rng.normal(0, 1, (50, policy.obs_dim)).astype(np.float32) * vecnorm.obs_rms.var**0.5
     want, _ = model.predict(vecnorm.normalize_obs(obs), deterministic=True)
