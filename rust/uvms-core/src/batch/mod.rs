@@ -13,7 +13,7 @@
 //! nominal model (it does not know the payload).
 
 use crate::control::trajectory::TipTrajectory;
-use crate::env::{self, ActionMode, TaskConfig, INFO_FIELDS};
+use crate::env::{self, ActionMode, TaskConfig};
 use crate::error::TaskError;
 use crate::integrate::State;
 use crate::model::Model;
@@ -28,18 +28,7 @@ use crate::env::step::*;
 use schedule::*;
 use storage::*;
 
-/// What a batched step does with an environment whose episode ended (Gymnasium's
-/// `AutoresetMode`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Autoreset {
-    /// The step after the end resets it (the action is ignored, reward 0).
-    NextStep,
-    /// It is reset in the same step; its last observation and info go to `final_*`.
-    SameStep,
-}
-
-/// Number of info columns per environment (see [`INFO_FIELDS`]).
-pub const NINFO: usize = INFO_FIELDS.len();
+pub use crate::env::{Autoreset, NINFO};
 
 /// Caller-owned output buffers of a batched step (row-major, one row per environment).
 pub struct StepBuffers<'a> {

@@ -124,3 +124,6 @@ pub fn obs_bounds(model: &Model, cfg: &TaskConfig, action_dim: usize) -> (Vec<f3
     }
     (lo, hi)
 }
+
+/// Number of info columns per environment (see [`INFO_FIELDS`]).
+pub const NINFO: usize = INFO_FIELDS.len();

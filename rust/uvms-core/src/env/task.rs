@@ -389,3 +389,13 @@ pub fn draw_episode(
         duration,
     }
 }
+
+/// What a batched step does with an environment whose episode ended (Gymnasium's
+/// `AutoresetMode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Autoreset {
+    /// The step after the end resets it (the action is ignored, reward 0).
+    NextStep,
+    /// It is reset in the same step; its last observation and info go to `final_*`.
+    SameStep,
+}
