@@ -11,13 +11,12 @@ use crate::control::trajectory::{rotation_vector, TimeScaling, TipTarget, TipTra
 use crate::control::Controller;
 use crate::dynamics::kinematics;
 use crate::energy::EnergyMeter;
-use crate::env::{self, ActionMode, TaskConfig};
+use crate::env::{self, ActionMode, Autoreset, TaskConfig};
 use crate::integrate::{Integrator, State, Stepper};
 use crate::model::Model;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand_pcg::Pcg64Mcg;
 
-use crate::batch::Autoreset;
 /// Per-environment bookkeeping (small, not numeric state).
 #[derive(Clone, Debug)]
 pub(crate) struct Meta {
