@@ -26,7 +26,10 @@ use crate::integrate::State;
 use crate::model::Model;
 use nalgebra::{SymmetricEigen, Vector3};
 
+mod recorder;
+
 pub use crate::control::builder::Method;
+use recorder::Recorder;
 
 /// The paper's two simulations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -408,7 +411,6 @@ pub fn run_custom(
 ) -> Result<PaperRun, ControlError> {
     let n = nominal.ndof();
     let nj = nominal.njoints();
-    let nk = nominal.thrusters.len();
     let own_weights = cl.reference.resolver.config.weights.clone();
     let loop_config = cl.config;
     let mut state = plant_start.clone();
@@ -421,55 +423,7 @@ pub fn run_custom(
     let steps = (duration / loop_config.control_dt).round() as usize;
     let record_every = record_every.max(1);
 
-    let mut names: Vec<String> = vec!["t".into()];
-    let eta_names = ["x", "y", "z", "roll", "pitch", "yaw"];
-    names.extend(eta_names.iter().map(|s| s.to_string()));
-    names.extend((1..=nj).map(|i| format!("q{i}")));
-    names.extend((0..n).map(|i| format!("zeta{i}")));
-    names.extend(eta_names.iter().map(|s| format!("{s}_d")));
-    names.extend((1..=nj).map(|i| format!("q{i}_d")));
-    names.extend((0..n).map(|i| format!("zeta{i}_d")));
-    for p in ["tip", "tip_ref", "tip_target"] {
-        for c in ["x", "y", "z", "theta"] {
-            names.push(format!("{p}_{c}"));
-        }
-    }
-    for s in [
-        "tip_error",
-        "tip_angle_error",
-        "jp_own",
-        "jp1",
-        "jp2",
-        "jp3",
-        "jp",
-        "jp_actual",
-        "han_jp1_actual",
-        "offset_x",
-        "offset_z",
-    ] {
-        names.push(s.into());
-    }
-    names.extend((1..=nk).map(|i| format!("thrust{i}")));
-    names.extend((0..n).map(|i| format!("tau{i}")));
-    names.extend((0..n).map(|i| format!("s{i}")));
-    names.extend((0..n).map(|i| format!("phi{i}")));
-    for s in [
-        "sigma_min",
-        "s_norm",
-        "layer_ratio",
-        "ball_radius",
-        "lyapunov",
-        "eq34_bound",
-        "thrust_scale",
-        "thruster_energy",
-        "joint_energy",
-        "thrust_effort",
-        "torque_effort",
-    ] {
-        names.push(s.into());
-    }
-    let mut columns: Vec<Vec<f64>> =
-        vec![Vec::with_capacity(steps / record_every + 2); names.len()];
+    let mut rec = Recorder::new();
 
     let inf = f64::INFINITY;
     let mut sm = Summary {
@@ -492,7 +446,6 @@ pub fn run_custom(
     let mut prev_v = f64::NAN;
     let mut prev_outside = false;
     let deg = std::f64::consts::PI / 180.0;
-    let mut row = vec![0.0; names.len()];
     let mut target =
         crate::control::trajectory::TipTarget::at_rest(&crate::spatial::Pose::identity());
 
@@ -625,66 +578,56 @@ pub fn run_custom(
         prev_v = v;
 
         if k % record_every == 0 || last {
-            let mut c = 0;
-            let mut put = |x: f64| {
-                row[c] = x;
-                c += 1;
-            };
-            put(t);
-            eta.iter().for_each(|x| put(*x));
-            state.q.iter().for_each(|x| put(*x));
-            state.zeta.iter().for_each(|x| put(*x));
-            eta_d.iter().for_each(|x| put(*x));
-            d.q.iter().for_each(|x| put(*x));
-            d.zeta.iter().for_each(|x| put(*x));
-            for (p, rr) in [
+            const ETA: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+            rec.put("t", t);
+            for (name, x) in ETA.iter().zip(&eta) {
+                rec.put(name, *x);
+            }
+            rec.put_indexed("q", 1, "", state.q.iter());
+            rec.put_indexed("zeta", 0, "", state.zeta.iter());
+            for (name, x) in ETA.iter().zip(&eta_d) {
+                rec.put(&format!("{name}_d"), *x);
+            }
+            rec.put_indexed("q", 1, "_d", d.q.iter());
+            rec.put_indexed("zeta", 0, "_d", d.zeta.iter());
+            for (p, (pos, rr)) in ["tip", "tip_ref", "tip_target"].iter().zip([
                 (tip.pos, tip.rot),
                 (tip_d.pos, tip_d.rot),
                 (target.position, target.rotation),
-            ] {
-                put(p.x);
-                put(p.y);
-                put(p.z);
-                put(tool_pitch(&rr));
+            ]) {
+                rec.put(&format!("{p}_x"), pos.x);
+                rec.put(&format!("{p}_y"), pos.y);
+                rec.put(&format!("{p}_z"), pos.z);
+                rec.put(&format!("{p}_theta"), tool_pitch(&rr));
             }
-            for x in [
-                ep,
-                eo,
-                own_v,
-                yv.j1,
-                yv.j2,
-                yv.j3,
-                yv.total(),
-                jp_act,
-                han_act,
-                cg.x - cb.x,
-                cg.z - cb.z,
-            ] {
-                put(x);
-            }
-            cl.out.thrust.iter().for_each(|x| put(*x));
-            cl.out.tau_applied.iter().for_each(|x| put(*x));
-            s.iter().for_each(|x| put(*x));
-            cl.out.phi.iter().for_each(|x| put(*x));
+            rec.put("tip_error", ep);
+            rec.put("tip_angle_error", eo);
+            rec.put("jp_own", own_v);
+            rec.put("jp1", yv.j1);
+            rec.put("jp2", yv.j2);
+            rec.put("jp3", yv.j3);
+            rec.put("jp", yv.total());
+            rec.put("jp_actual", jp_act);
+            rec.put("han_jp1_actual", han_act);
+            rec.put("offset_x", cg.x - cb.x);
+            rec.put("offset_z", cg.z - cb.z);
+            rec.put_indexed("thrust", 1, "", cl.out.thrust.iter());
+            rec.put_indexed("tau", 0, "", cl.out.tau_applied.iter());
+            rec.put_indexed("s", 0, "", s.iter());
+            rec.put_indexed("phi", 0, "", cl.out.phi.iter());
             let e = &cl.energy;
-            for x in [
-                r.info.sigma_min,
-                s_norm,
-                layer_ratio,
-                ball,
-                v,
-                cl.out.eq34_bound,
-                cl.out.thrust_scale,
-                e.thruster_energy,
-                e.joint_energy,
-                e.thrust_effort,
-                e.torque_effort,
-            ] {
-                put(x);
-            }
-            for (col, x) in columns.iter_mut().zip(row.iter()) {
-                col.push(*x);
-            }
+            rec.put("sigma_min", r.info.sigma_min);
+            rec.put("s_norm", s_norm);
+            rec.put("layer_ratio", layer_ratio);
+            rec.put("ball_radius", ball);
+            rec.put("lyapunov", v);
+            rec.put("eq34_bound", cl.out.eq34_bound);
+            rec.put("thrust_scale", cl.out.thrust_scale);
+            rec.put("thruster_energy", e.thruster_energy);
+            rec.put("joint_energy", e.joint_energy);
+            rec.put("thrust_effort", e.thrust_effort);
+            rec.put("torque_effort", e.torque_effort);
+            rec.end_row();
         }
         if last {
             break;
@@ -706,7 +649,7 @@ pub fn run_custom(
     sm.thruster_energy = e.thruster_energy;
     sm.joint_energy = e.joint_energy;
     Ok(PaperRun {
-        trace: Trace { names, columns },
+        trace: rec.finish(),
         summary: sm,
     })
 }
