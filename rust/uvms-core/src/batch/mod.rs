@@ -8,7 +8,7 @@
 //! finite state, flagged `diverged` and terminated; the others go on.
 //!
 //! In the `residual` and `nullspace` action modes every environment carries the paper's
-//! controller ([`ClosedLoop`]: redundancy resolution, reference, SMC), which runs as an
+//! controller ([`ClosedLoop`](crate::control::ClosedLoop): redundancy resolution, reference, SMC), which runs as an
 //! inner loop at `controller_dt` inside each control step; it plans and controls with the
 //! nominal model (it does not know the payload).
 

@@ -79,7 +79,7 @@ fn body_coriolis(i: &nalgebra::Matrix6<f64>, v: &Vector6<f64>, w: &Vector6<f64>)
 /// Two-velocity strip-theory drag D(v) w: [`crate::model::hydro::cylinder_drag_two_velocity`].
 pub use crate::model::hydro::cylinder_drag_two_velocity as drag_two_velocity;
 
-/// Two-velocity inverse dynamics (after [`kinematics::update`]) into `out` (ndof):
+/// Two-velocity inverse dynamics (after [`kinematics::update`](crate::dynamics::kinematics::update)) into `out` (ndof):
 /// M ζ̇_r + C(q, ζ) ζ_r + D(ζ) ζ_r + G for reduced ζ (actual), ζ_r and ζ̇_r (ndof each),
 /// with the terms in `terms`. With ζ_r = ζ this is [`dynamics::rnea`]. Also fills the
 /// unit-payload terms of `scratch` (M₁ζ̇_r, C₁(ζ)ζ_r, G₁ for 1 kg at the tool origin).

@@ -74,7 +74,7 @@ pub struct TaskConfig {
     pub residual_scale: f64,
     /// Null-space actions are scaled to this γ magnitude (per component, SI).
     pub nullspace_scale: f64,
-    /// Reward weights (relative: the reward is their weighted mean, see [`reward_terms`]) of
+    /// Reward weights (relative: the reward is their weighted mean, see [`reward_terms`](crate::env::reward::reward_terms)) of
     /// tracking, actuator energy, attitude (J_p3), joint-limit proximity and restoring
     /// moment (J_p1).
     pub w_track: f64,
@@ -85,7 +85,7 @@ pub struct TaskConfig {
     /// σ_t, m: the tracking term's scale (the paper's controller tracks to about 1 mm).
     pub track_scale: f64,
     /// P_ref, W: the energy term's scale, the actuator power typical of the paper's
-    /// controller on this task (`None`: [`default_power_scale`] of the model).
+    /// controller on this task (`None`: [`default_power_scale`](crate::env::reward::default_power_scale) of the model).
     pub power_scale: Option<f64>,
     /// σ_a, rad: the attitude term's scale (10°).
     pub attitude_scale: f64,

@@ -156,7 +156,7 @@ pub fn roll_pitch(rot: &Matrix3<f64>) -> (f64, f64) {
 
 /// Whole-system centres of gravity and buoyancy (earth frame, m) and their Jacobians
 /// with respect to ζ (3 x ndof each): ṙ_CG = J_CG ζ, ṙ_CB = J_CB ζ. Call
-/// [`kinematics::update`] first. Matches [`kinematics::centers`].
+/// [`kinematics::update`](crate::dynamics::kinematics::update) first. Matches [`kinematics::centers`](crate::dynamics::kinematics::centers).
 pub fn center_jacobians(
     model: &Model,
     data: &Data,
@@ -231,7 +231,7 @@ impl PerformanceIndex {
         })
     }
 
-    /// J_p at the configuration of `data` (after [`kinematics::update`] with joint angles
+    /// J_p at the configuration of `data` (after [`kinematics::update`](crate::dynamics::kinematics::update) with joint angles
     /// `q`); with `grad` (ndof), also g = ∇_ζ J_p such that dJ_p/dt = gᵀ ζ.
     pub fn evaluate(
         &mut self,

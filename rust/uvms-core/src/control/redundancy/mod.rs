@@ -2,7 +2,7 @@
 //! turns it into the desired trajectory (η_d, q_d, ζ_d, ζ̇_d) of the controller.
 //!
 //! * Task: the tool frame in the earth frame, [p_t; ω_t] = J ζ with J =
-//!   [`kinematics::jacobian`] (6 x ndof, earth frame). The task rows are a selection of
+//!   [`kinematics::jacobian`](crate::dynamics::kinematics::jacobian) (6 x ndof, earth frame). The task rows are a selection of
 //!   those six (default: the rows of the free vehicle DOFs, so [x, z, θ_y] for the planar
 //!   model and all six in 6-DOF). The task error is e_t = [p_d − p; log(R_d Rᵀ)] (earth
 //!   frame; the rotation vector is exactly θ_d − θ about y in the planar case).
