@@ -281,7 +281,7 @@ def train(args: argparse.Namespace) -> Path:
 
     started = time.time()
     meta_path = run_dir / "meta.json"
-    meta = json.loads(meta_path.read_text()) if resume and meta_path.exists() else {}
+    meta = json.loads(meta_path.read_text()) if resume and meta_path.exists() else None
     if resume is None:
         args_record = {k: v for k, v in vars(args).items() if k != "func"}
         (run_dir / "args.yml").write_text(yaml.safe_dump(args_record, sort_keys=True))
@@ -293,6 +293,8 @@ def train(args: argparse.Namespace) -> Path:
             "env_kwargs": env_kwargs,
         }
         (run_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=True))
+    if meta is None:
+        # A new run, or a resumed one that was interrupted before its first meta.json.
         meta = {
             "env_id": env_id,
             "algo": algo,
@@ -315,6 +317,8 @@ def train(args: argparse.Namespace) -> Path:
             "versions": versions(),
         }
     )
+    # Written now as well as at the end, so that an interrupted run can be resumed.
+    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
 
     if resume is not None:
         found = _latest_checkpoint(run_dir)
