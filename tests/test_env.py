@@ -252,7 +252,7 @@ def test_bad_input_raises_and_leaves_the_batch_untouched():
         UVMSVectorEnv(2, payload=3.0)
     with pytest.raises(TypeError, match="w_track: expected a number"):
         UVMSVectorEnv(2, w_track="high")
-    with pytest.raises(ValueError, match="control_dt: expected a finite number > 0"):
+    with pytest.raises(ValueError, match=r"control_dt: expected a finite number in \[1e-6, 1\]"):
         gym.make("UVMS-v0", control_dt=-0.01)
     with pytest.raises(ValueError, match="dx_range: expected"):
         gym.make("UVMS-v0", dx_range=[3.0, -3.0])

@@ -170,7 +170,7 @@ def test_bad_toml_names_file_and_key(tmp_path):
     text = Model.preset("paper-planar").to_toml()
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace("mass = 80.5", "mass = -80.5", 1))
-    with pytest.raises(ValueError, match=r"bad\.toml: `vehicle\.mass`: must be > 0"):
+    with pytest.raises(ValueError, match=r"bad\.toml: `vehicle\.mass`: must be in \[1e-9, 1e9\]"):
         Model.from_toml(bad)
     bad.write_text(text.replace("mass = 80.5", 'mass = "heavy"', 1))
     with pytest.raises(ValueError, match=r"bad\.toml: `\[vehicle\]`: invalid type.*line"):

@@ -10,7 +10,7 @@ import numpy as np
 
 from uvms_gym import _core
 from uvms_gym._core import Model
-from uvms_gym.render import EnvRendering
+from uvms_gym.render import EnvRendering, check_render_mode
 from uvms_gym.vector_env import (
     DEFAULT_FPS,
     FLAG_FIELDS,
@@ -33,10 +33,7 @@ class UVMSEnv(gym.Env):
         num_threads: int = 1,
         **task: Any,
     ):
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(
-                f"render_mode: expected None, 'rgb_array' or 'human', got {render_mode!r}"
-            )
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.model = resolve_model(model)
         self._batch = _core.Batch(self.model, 1, num_threads, "next_step", **task)
         self.render_mode = render_mode
@@ -68,6 +65,8 @@ class UVMSEnv(gym.Env):
             or not 0 <= seed <= MAX_SEED
         ):
             raise ValueError(f"seed: expected an integer in [0, 2**64) or None, got {seed!r}")
+        if seed is not None:
+            seed = int(seed)  # Gymnasium takes Python ints only
         fresh = self._np_random is None
         super().reset(seed=seed)
         if options:

@@ -23,6 +23,22 @@ PATH = (80, 200, 120)
 THRUST = (90, 190, 255)
 
 
+def check_render_mode(render_mode: str | None, modes: list[str]) -> None:
+    """At make time: an unknown render mode is a ValueError, and "human" without
+    matplotlib (its window) is Gymnasium's ``DependencyNotInstalled``, naming the extra."""
+    if render_mode not in (None, *modes):
+        raise ValueError(f"render_mode: expected None or one of {modes}, got {render_mode!r}")
+    if render_mode == "human":
+        import importlib.util
+
+        if importlib.util.find_spec("matplotlib") is None:
+            raise gym.error.DependencyNotInstalled(
+                'render_mode="human" shows frames with matplotlib, which is not installed: '
+                "pip install 'uvms-gym[plot]' (or matplotlib); render_mode=\"rgb_array\" "
+                "needs nothing"
+            )
+
+
 class EnvRendering:
     """An env's rendering: a :class:`Renderer` made on first use, giving frames of some
     environments of a batch, or (render_mode "human") showing the first of them."""
@@ -87,7 +103,35 @@ class Renderer:
         row = (points[:, 2] - centre[2]) * self.scale + self.height / 2
         return np.stack([row, col], 1)
 
+    def _clip(self, a: np.ndarray, b: np.ndarray, margin: float):
+        """The part of segment a–b (pixels, (row, col)) inside the frame plus ``margin``
+        (Liang–Barsky), or None: a far goal draws a few hundred pixels, not millions."""
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            return None
+        lo = np.array([-margin, -margin])
+        hi = np.array([self.height + margin, self.width + margin])
+        d = b - a
+        t0, t1 = 0.0, 1.0
+        for k in range(2):
+            for p, q in ((-d[k], a[k] - lo[k]), (d[k], hi[k] - a[k])):
+                if p == 0.0:
+                    if q < 0.0:
+                        return None
+                    continue
+                r = q / p
+                if p < 0.0:
+                    t0 = max(t0, r)
+                else:
+                    t1 = min(t1, r)
+        if t0 > t1:
+            return None
+        return a + t0 * d, a + t1 * d
+
     def _line(self, img, a, b, colour, radius=1):
+        clipped = self._clip(np.asarray(a, float), np.asarray(b, float), radius + 1.0)
+        if clipped is None:
+            return
+        a, b = clipped
         n = int(np.ceil(np.abs(b - a).max())) + 1
         t = np.linspace(0.0, 1.0, max(n, 2))[:, None]
         pts = np.rint(a + (b - a) * t).astype(np.int64)
@@ -98,6 +142,8 @@ class Renderer:
         img[pts[:, 0], pts[:, 1]] = colour
 
     def _dot(self, img, p, colour, radius=4):
+        if not np.all(np.isfinite(p)) or np.any(np.abs(p) > 1e6):
+            return
         oy, ox = np.mgrid[-radius : radius + 1, -radius : radius + 1]
         keep = oy**2 + ox**2 <= radius**2
         pts = np.rint(p).astype(np.int64) + np.stack([oy[keep], ox[keep]], 1)

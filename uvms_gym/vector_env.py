@@ -17,7 +17,7 @@ from gymnasium.vector.utils import batch_space
 
 from uvms_gym import _core
 from uvms_gym._core import Model
-from uvms_gym.render import EnvRendering
+from uvms_gym.render import EnvRendering, check_render_mode
 
 #: Control steps per second of simulated time at the default 20 ms period.
 DEFAULT_FPS = 50
@@ -52,6 +52,14 @@ def as_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
     if arr.shape != shape:
         raise ValueError(f"actions: expected shape {shape}, got {arr.shape}")
     # Finiteness is checked natively (one pass, naming the element) before any change.
+    if arr.dtype.kind == "f" and arr.dtype.itemsize > 4:
+        # A finite value beyond float32 (1e300) is out of range like any other: clipped,
+        # not turned into inf by the cast. inf and NaN still reach the native check.
+        with np.errstate(over="raise"):
+            try:
+                return np.ascontiguousarray(arr, dtype=np.float32)
+            except FloatingPointError:
+                return np.ascontiguousarray(np.clip(arr, -1.0, 1.0), dtype=np.float32)
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
@@ -64,6 +72,7 @@ def seeds_for(seed: int | list[int | None] | None, num_envs: int) -> list[int | 
     if seed is None:
         return [None] * num_envs
     if _is_int(seed):
+        seed = int(seed)  # NumPy integers wrap in the arithmetic below
         if seed < 0 or seed + num_envs - 1 > MAX_SEED:
             raise ValueError(f"seed: expected an integer in [0, 2**64 - num_envs], got {seed}")
         return [int(seed) + i for i in range(num_envs)]
@@ -158,10 +167,7 @@ class UVMSVectorEnv(VectorEnv):
         mode = AutoresetMode(autoreset_mode)
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(f"autoreset_mode: expected NEXT_STEP or SAME_STEP, got {mode}")
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(
-                f"render_mode: expected None, 'rgb_array' or 'human', got {render_mode!r}"
-            )
+        check_render_mode(render_mode, self.metadata["render_modes"])
         if (
             not isinstance(num_envs, (int, np.integer))
             or isinstance(num_envs, bool)

@@ -44,7 +44,8 @@ fn range(key: &str, v: &Bound<'_, PyAny>) -> PyResult<[f64; 2]> {
     Ok([r[0], r[1]])
 }
 
-/// A non-negative integer ≥ `min` (not a bool), or a clear error naming `key`.
+/// An integer ≥ `min`: a Python int or any integral NumPy scalar (anything with
+/// `__index__` but a bool), or a clear error naming `key`.
 fn count(key: &str, v: &Bound<'_, PyAny>, min: usize) -> PyResult<usize> {
     let bad = || {
         format!(
@@ -52,11 +53,16 @@ fn count(key: &str, v: &Bound<'_, PyAny>, min: usize) -> PyResult<usize> {
             v.repr().map(|r| r.to_string()).unwrap_or_default()
         )
     };
-    if v.is_instance_of::<pyo3::types::PyBool>() || !v.is_instance_of::<pyo3::types::PyInt>() {
+    if v.is_instance_of::<pyo3::types::PyBool>() || v.is_instance_of::<pyo3::types::PyFloat>() {
         return Err(PyTypeError::new_err(bad()));
     }
-    match v.extract::<i64>() {
-        Ok(x) if x >= min as i64 => Ok(x as usize),
+    let index = v
+        .py()
+        .import("operator")?
+        .call_method1("index", (v,))
+        .map_err(|_| PyTypeError::new_err(bad()))?;
+    match index.extract::<u64>() {
+        Ok(x) if x >= min as u64 => usize::try_from(x).map_err(|_| PyValueError::new_err(bad())),
         _ => Err(PyValueError::new_err(bad())),
     }
 }

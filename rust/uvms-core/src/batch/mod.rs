@@ -63,6 +63,10 @@ pub struct Batch {
     power_scale: f64,
 }
 
+/// Largest batch: 2²⁰ environments (each carries its own model clone, controller and
+/// buffers, tens of kB; a million of them is already tens of GB).
+pub const MAX_ENVS: usize = 1 << 20;
+
 impl Batch {
     /// A batch of `num_envs` environments of `model` (its payload is the base on which the
     /// random payload is added), `num_threads` workers (0 = all cores).
@@ -74,8 +78,11 @@ impl Batch {
         autoreset: Autoreset,
     ) -> Result<Batch, TaskError> {
         cfg.validate()?;
-        if num_envs == 0 {
-            return Err(TaskError::invalid("num_envs", "expected an integer >= 1"));
+        if !(1..=MAX_ENVS).contains(&num_envs) {
+            return Err(TaskError::invalid(
+                "num_envs",
+                format!("expected an integer in [1, {MAX_ENVS}], got {num_envs}"),
+            ));
         }
         if model.njoints() == 0 || model.thrusters.is_empty() {
             return Err(TaskError::Model {
@@ -245,7 +252,7 @@ impl Batch {
                     env.slots.meta.rng = Pcg64Mcg::seed_from_u64(*s);
                 }
                 reset_env(sh.cfg, sh.nominal, w, &mut env);
-                observe(
+                let mut reward = observe(
                     &sh,
                     w,
                     &mut env,
@@ -254,6 +261,7 @@ impl Batch {
                     Energy::default(),
                     Flags::default(),
                 );
+                sanitize(obs, info, &mut reward);
             });
         Ok(())
     }

@@ -65,9 +65,20 @@ pub(crate) struct Scheduler {
     last_step_end: Option<std::time::Instant>,
 }
 
+/// Largest thread count of a batch.
+pub const MAX_THREADS: usize = 1024;
+
 impl Scheduler {
     /// `threads` workers (0 = all cores), each with scratch for `model`.
     pub(crate) fn new(threads: usize, model: &Model) -> Result<Self, TaskError> {
+        if threads > MAX_THREADS {
+            return Err(TaskError::invalid(
+                "num_threads",
+                format!(
+                    "expected an integer in [0, {MAX_THREADS}] (0: one per core), got {threads}"
+                ),
+            ));
+        }
         let threads = if threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         } else {

@@ -197,6 +197,7 @@ pub(crate) fn step_env(
             Flags::default(),
         );
         *row.reward = 0.0;
+        sanitize(row.obs, row.info, row.reward);
         *row.terminated = false;
         *row.truncated = false;
         return;
@@ -226,7 +227,7 @@ pub(crate) fn step_env(
     // A numerical failure keeps the last finite state; a speed beyond the limit is real
     // motion: the state is kept and the episode ends.
     let integrated = integrated && w.state.is_finite();
-    let flags = Flags {
+    let mut flags = Flags {
         diverged: !integrated,
         speed_exceeded: integrated && w.state.zeta.iter().any(|z| z.abs() > cfg.max_speed),
     };
@@ -241,8 +242,20 @@ pub(crate) fn step_env(
     } else {
         energy
     };
-    let reward = observe(sh, w, env, row.obs, row.info, energy, flags);
+    let mut reward = observe(sh, w, env, row.obs, row.info, energy, flags);
+    if !flags.diverged && !outputs_finite(row.obs, row.info, reward) {
+        // A finite state with a non-finite output (an observation beyond float32, a
+        // reward overflow): a divergence like any other, so the last state is restored.
+        flags = Flags {
+            diverged: true,
+            speed_exceeded: false,
+        };
+        w.state.copy_from(&w.backup);
+        store(w, &mut env.slots);
+        reward = observe(sh, w, env, row.obs, row.info, Energy::default(), flags);
+    }
     *row.reward = reward;
+    sanitize(row.obs, row.info, row.reward);
     let tip_error = row.info[INFO_TIP];
     let joints_out = env
         .slots
@@ -268,7 +281,7 @@ pub(crate) fn step_env(
                 row.final_info.copy_from_slice(row.info);
                 *row.ended = true;
                 reset_env(cfg, sh.nominal, w, env);
-                observe(
+                let mut r = observe(
                     sh,
                     w,
                     env,
@@ -277,9 +290,33 @@ pub(crate) fn step_env(
                     Energy::default(),
                     Flags::default(),
                 );
+                sanitize(row.obs, row.info, &mut r);
             }
         }
     }
+}
+
+fn outputs_finite(obs: &[f32], info: &[f64], reward: f64) -> bool {
+    reward.is_finite() && obs.iter().all(|x| x.is_finite()) && info.iter().all(|x| x.is_finite())
+}
+
+/// The last guard of every output path: no non-finite number leaves an environment
+/// unflagged. Non-finite entries (possible only from a state that is itself extreme, the
+/// step having restored the last finite one) become 0 and the row is flagged `diverged`.
+pub(crate) fn sanitize(obs: &mut [f32], info: &mut [f64], reward: &mut f64) {
+    if outputs_finite(obs, info, *reward) {
+        return;
+    }
+    obs.iter_mut()
+        .filter(|x| !x.is_finite())
+        .for_each(|x| *x = 0.0);
+    info.iter_mut()
+        .filter(|x| !x.is_finite())
+        .for_each(|x| *x = 0.0);
+    if !reward.is_finite() {
+        *reward = 0.0;
+    }
+    info[INFO_DIVERGED] = 1.0;
 }
 
 /// `torque` mode: the action is the actuator command, held for the control step. Returns
@@ -419,6 +456,7 @@ pub(crate) const INFO_TIP: usize = env::info_index("tip_error");
 pub(crate) const INFO_ORIENTATION: usize = env::info_index("orientation_error");
 
 pub(crate) const INFO_SUCCESS: usize = env::info_index("is_success");
+pub(crate) const INFO_DIVERGED: usize = env::info_index("diverged");
 
 /// Why a step may end an episode besides the task's own conditions.
 #[derive(Clone, Copy, Debug, Default)]

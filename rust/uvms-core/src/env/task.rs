@@ -170,123 +170,182 @@ impl Default for TaskConfig {
     }
 }
 
+/// A bound as people write it: 0.001, 1000, 1e-6, 1e12.
+fn num(x: f64) -> String {
+    if x == 0.0 || (1e-3..1e6).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// Largest `substeps`, `controller_substeps` and controller periods per control step.
+pub const MAX_SUBSTEPS: usize = 10_000;
+/// Largest number of control steps in an episode (`episode_seconds / control_dt`).
+pub const MAX_EPISODE_STEPS: u64 = 100_000_000;
+/// Largest |tip-goal offset| of `dx_range`, `dy_range`, `dz_range`, m.
+pub const MAX_OFFSET: f64 = 1e3;
+
 impl TaskConfig {
-    /// Check every setting; the message names the field and the expected form.
+    /// Check every setting against its validated range (the table in `docs/env.md`,
+    /// "Validated ranges"); the message names the field and the accepted range.
+    ///
+    /// The bounds are physical, not numerical: wide enough for any real task, tight enough
+    /// that every derived number (step counts, trajectories, the payload's inertia, the
+    /// float32 observation) stays finite.
     pub fn validate(&self) -> Result<(), TaskError> {
-        let pos = |name: &str, x: f64| {
-            if x.is_finite() && x > 0.0 {
+        // (name, value, low, high, low included): a finite number in [low or (low, high].
+        let within = |name: &str, x: f64, lo: f64, hi: f64, lo_incl: bool| {
+            let ok = x.is_finite() && x <= hi && if lo_incl { x >= lo } else { x > lo };
+            if ok {
+                Ok(())
+            } else {
+                let open = if lo_incl { '[' } else { '(' };
+                Err(TaskError::invalid(
+                    name,
+                    format!(
+                        "expected a finite number in {open}{}, {}], got {x:?}",
+                        num(lo),
+                        num(hi)
+                    ),
+                ))
+            }
+        };
+        let range = |name: &str, r: [f64; 2], lo: f64, hi: f64| {
+            if r.iter().all(|x| x.is_finite() && (lo..=hi).contains(x)) && r[0] <= r[1] {
                 Ok(())
             } else {
                 Err(TaskError::invalid(
                     name,
-                    format!("expected a finite number > 0, got {x}"),
+                    format!(
+                        "expected [low, high] with {} <= low <= high <= {}, got {r:?}",
+                        num(lo),
+                        num(hi)
+                    ),
                 ))
             }
         };
-        let nonneg = |name: &str, x: f64| {
-            if x.is_finite() && x >= 0.0 {
+        let count = |name: &str, n: usize, hi: usize| {
+            if (1..=hi).contains(&n) {
                 Ok(())
             } else {
                 Err(TaskError::invalid(
                     name,
-                    format!("expected a finite number >= 0, got {x}"),
+                    format!("expected an integer in [1, {hi}], got {n}"),
                 ))
             }
         };
-        let range = |name: &str, r: [f64; 2]| {
-            if r[0].is_finite() && r[1].is_finite() && r[0] <= r[1] {
+        let fraction = |name: &str, x: f64| {
+            if (0.0..1.0).contains(&x) {
                 Ok(())
             } else {
                 Err(TaskError::invalid(
                     name,
-                    format!("expected [low, high] with low <= high, got {r:?}"),
+                    format!("expected a number in [0, 1), got {x}"),
                 ))
             }
         };
-        pos("control_dt", self.control_dt)?;
-        if self.substeps == 0 {
-            return Err(TaskError::invalid("substeps", "expected an integer >= 1"));
-        }
-        pos("episode_seconds", self.episode_seconds)?;
-        range("dx_range", self.dx_range)?;
-        range("dy_range", self.dy_range)?;
-        range("dz_range", self.dz_range)?;
-        range("dpitch_range", self.dpitch_range)?;
-        range("duration_range", self.duration_range)?;
-        pos("duration_range[0]", self.duration_range[0])?;
-        if !(self.start_joint_fraction >= 0.0 && self.start_joint_fraction < 1.0) {
+        use std::f64::consts::PI;
+        within("control_dt", self.control_dt, 1e-6, 1.0, true)?;
+        count("substeps", self.substeps, MAX_SUBSTEPS)?;
+        within("episode_seconds", self.episode_seconds, 0.0, 1e6, false)?;
+        if self.max_steps() > MAX_EPISODE_STEPS {
             return Err(TaskError::invalid(
-                "start_joint_fraction",
+                "episode_seconds",
                 format!(
-                    "expected a number in [0, 1), got {}",
-                    self.start_joint_fraction
+                    "expected at most {MAX_EPISODE_STEPS} control steps per episode \
+                     (episode_seconds / control_dt), got {}",
+                    self.max_steps()
                 ),
             ));
         }
-        range("payload_range", self.payload_range)?;
-        nonneg("payload_range[0]", self.payload_range[0])?;
-        pos("payload_density", self.payload_density)?;
-        nonneg("max_current", self.max_current)?;
-        nonneg("obs_noise", self.obs_noise)?;
-        nonneg("residual_scale", self.residual_scale)?;
-        nonneg("nullspace_scale", self.nullspace_scale)?;
+        range("dx_range", self.dx_range, -MAX_OFFSET, MAX_OFFSET)?;
+        range("dy_range", self.dy_range, -MAX_OFFSET, MAX_OFFSET)?;
+        range("dz_range", self.dz_range, -MAX_OFFSET, MAX_OFFSET)?;
+        range("dpitch_range", self.dpitch_range, -PI, PI)?;
+        range("duration_range", self.duration_range, 0.0, 1e6)?;
+        within("duration_range[0]", self.duration_range[0], 0.0, 1e6, false)?;
+        fraction("start_joint_fraction", self.start_joint_fraction)?;
+        range("payload_range", self.payload_range, 0.0, 1e4)?;
+        within("payload_density", self.payload_density, 1.0, 1e5, true)?;
+        within("max_current", self.max_current, 0.0, 100.0, true)?;
+        within("obs_noise", self.obs_noise, 0.0, 1e3, true)?;
+        within("residual_scale", self.residual_scale, 0.0, 1e3, true)?;
+        within("nullspace_scale", self.nullspace_scale, 0.0, 1e3, true)?;
         for (n, w) in [
             ("w_track", self.w_track),
             ("w_energy", self.w_energy),
             ("w_att", self.w_att),
             ("w_jl", self.w_jl),
             ("w_rm", self.w_rm),
-            ("orientation_scale", self.orientation_scale),
         ] {
-            nonneg(n, w)?;
+            within(n, w, 0.0, 1e6, true)?;
         }
+        within("orientation_scale", self.orientation_scale, 0.0, 1e3, true)?;
         if self.weight_sum() <= 0.0 {
             return Err(TaskError::invalid(
                 "w_track, w_energy, w_att, w_jl, w_rm",
                 "expected at least one weight > 0",
             ));
         }
-        pos("track_scale", self.track_scale)?;
+        within("track_scale", self.track_scale, 0.0, 1e3, false)?;
         if let Some(p) = self.power_scale {
-            pos("power_scale", p)?;
+            within("power_scale", p, 0.0, 1e12, false)?;
         }
-        pos("attitude_scale", self.attitude_scale)?;
-        if !(self.jl_buffer >= 0.0 && self.jl_buffer < 1.0) {
-            return Err(TaskError::invalid(
-                "jl_buffer",
-                format!("expected a number in [0, 1), got {}", self.jl_buffer),
-            ));
-        }
-        pos("rm_scale", self.rm_scale)?;
-        pos("success_position", self.success_position)?;
-        pos("success_orientation", self.success_orientation)?;
-        pos("max_tip_error", self.max_tip_error)?;
-        pos("max_speed", self.max_speed)?;
-        pos("controller_dt", self.controller_dt)?;
-        if self.controller_substeps == 0 {
-            return Err(TaskError::invalid(
-                "controller_substeps",
-                "expected an integer >= 1",
-            ));
-        }
-        if !(self.limit_buffer_start >= 0.0 && self.limit_buffer_start < 1.0) {
-            return Err(TaskError::invalid(
-                "limit_buffer_start",
-                format!(
-                    "expected a number in [0, 1), got {}",
-                    self.limit_buffer_start
-                ),
-            ));
-        }
-        nonneg("limit_buffer_weight", self.limit_buffer_weight)?;
-        let inner = self.control_dt / self.controller_dt;
-        if (inner - inner.round()).abs() > 1e-9 * inner || inner.round() < 1.0 {
-            return Err(TaskError::invalid(
+        within("attitude_scale", self.attitude_scale, 0.0, 1e3, false)?;
+        fraction("jl_buffer", self.jl_buffer)?;
+        within("rm_scale", self.rm_scale, 0.0, 1e6, false)?;
+        within("success_position", self.success_position, 0.0, 1e4, false)?;
+        within(
+            "success_orientation",
+            self.success_orientation,
+            0.0,
+            PI,
+            false,
+        )?;
+        within("max_tip_error", self.max_tip_error, 0.0, 1e4, false)?;
+        within("max_speed", self.max_speed, 0.0, 1e4, false)?;
+        count(
+            "controller_substeps",
+            self.controller_substeps,
+            MAX_SUBSTEPS,
+        )?;
+        fraction("limit_buffer_start", self.limit_buffer_start)?;
+        within(
+            "limit_buffer_weight",
+            self.limit_buffer_weight,
+            0.0,
+            1e6,
+            true,
+        )?;
+        // The controller's period matters only where it runs as an inner loop; in torque
+        // mode (also with `controller`, the SMC held for a step) it runs at control_dt.
+        if self.action_mode != ActionMode::Torque {
+            within(
                 "controller_dt",
-                format!(
-                    "expected control_dt / controller_dt to be a whole number >= 1, got {inner}"
-                ),
-            ));
+                self.controller_dt,
+                0.0,
+                self.control_dt,
+                false,
+            )?;
+            let inner = self.control_dt / self.controller_dt;
+            if (inner - inner.round()).abs() > 1e-9 * inner {
+                return Err(TaskError::invalid(
+                    "controller_dt",
+                    format!(
+                        "expected control_dt / controller_dt to be a whole number, got {inner}"
+                    ),
+                ));
+            }
+            if inner.round() as usize > MAX_SUBSTEPS {
+                return Err(TaskError::invalid(
+                    "controller_dt",
+                    format!(
+                        "expected at most {MAX_SUBSTEPS} controller periods per control step, \
+                         got {inner}"
+                    ),
+                ));
+            }
         }
         Ok(())
     }

@@ -128,20 +128,35 @@ fn m3(a: [[f64; 3]; 3]) -> Matrix3<f64> {
     Matrix3::from_fn(|i, j| a[i][j])
 }
 
+/// Largest magnitude of any number in a model description (SI): far beyond any real
+/// vehicle, small enough that every derived quantity (M ~ m L², drag ~ ρ D L⁴ ω², the
+/// thrusters' power) stays finite in f64.
+pub const MAX_MAGNITUDE: f64 = 1e9;
+/// Smallest value of a strictly positive quantity (a divisor somewhere: a diameter, a mass,
+/// a density).
+pub const MIN_POSITIVE: f64 = 1e-9;
+
 fn finite(key: &str, xs: &[f64]) -> Result<(), ModelError> {
-    if xs.iter().all(|x| x.is_finite()) {
-        Ok(())
-    } else {
-        Err(ModelError::new(key, "must be finite numbers"))
+    match xs
+        .iter()
+        .find(|x| !(x.is_finite() && x.abs() <= MAX_MAGNITUDE))
+    {
+        None => Ok(()),
+        Some(x) => Err(ModelError::new(
+            key,
+            format!("must be finite numbers of magnitude <= {MAX_MAGNITUDE:e}, got {x:?}"),
+        )),
     }
 }
 
 fn positive(key: &str, x: f64) -> Result<(), ModelError> {
-    finite(key, &[x])?;
-    if x > 0.0 {
+    if x.is_finite() && (MIN_POSITIVE..=MAX_MAGNITUDE).contains(&x) {
         Ok(())
     } else {
-        Err(ModelError::new(key, format!("must be > 0, got {x}")))
+        Err(ModelError::new(
+            key,
+            format!("must be in [{MIN_POSITIVE:e}, {MAX_MAGNITUDE:e}], got {x:?}"),
+        ))
     }
 }
 
@@ -363,7 +378,18 @@ impl Model {
             positive(&key("diameter"), l.diameter)?;
             let cyl_volume = std::f64::consts::PI * l.diameter * l.diameter / 4.0 * l.length;
             let volume = l.displaced_volume.unwrap_or(cyl_volume);
-            non_negative(&key("displaced_volume"), &[volume])?;
+            if l.displaced_volume.is_some() {
+                non_negative(&key("displaced_volume"), &[volume])?;
+            } else {
+                // Derived from the cylinder: name what the file set.
+                non_negative(
+                    &format!(
+                        "{} (displaced_volume = π/4 diameter² length, not given)",
+                        key("diameter")
+                    ),
+                    &[volume],
+                )?;
+            }
             let cob = l
                 .center_of_buoyancy
                 .map(v3)

@@ -31,6 +31,11 @@ mod recorder;
 pub use crate::control::builder::Method;
 use recorder::Recorder;
 
+/// Largest number of control periods in one paper run.
+pub const MAX_PAPER_STEPS: usize = 10_000_000;
+/// Largest number of recorded rows in one paper run's trace.
+pub const MAX_TRACE_ROWS: usize = 200_000;
+
 /// The paper's two simulations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Simulation {
@@ -140,6 +145,34 @@ impl PaperSetup {
                 "record_every",
                 "expected an integer >= 1",
             ));
+        }
+        // Bounded work and memory: a run is at most MAX_PAPER_STEPS control periods, and its
+        // trace at most MAX_TRACE_ROWS rows (about 90 columns of f64 each).
+        let dt = self.controller.loop_config.control_dt;
+        for (field, duration) in [
+            ("hold_duration", self.hold_duration),
+            ("track_duration", self.track_duration),
+        ] {
+            let steps = duration / dt;
+            if steps > MAX_PAPER_STEPS as f64 {
+                return Err(ControlError::config(
+                    field,
+                    format!(
+                        "{field} / control_dt = {steps:.3e} control periods; expected at most \
+                         {MAX_PAPER_STEPS:.0e} (a shorter duration or a larger control_dt)"
+                    ),
+                ));
+            }
+            let rows = steps / self.record_every as f64;
+            if rows > MAX_TRACE_ROWS as f64 {
+                return Err(ControlError::config(
+                    "record_every",
+                    format!(
+                        "{field} would record {rows:.3e} rows; expected at most {MAX_TRACE_ROWS} \
+                         (a larger record_every)"
+                    ),
+                ));
+            }
         }
         check_scalar(
             "track_turn",
