@@ -173,7 +173,7 @@ def test_bad_toml_names_file_and_key(tmp_path):
     with pytest.raises(ValueError, match=r"bad\.toml: `vehicle\.mass`: must be in \[1e-9, 1e9\]"):
         Model.from_toml(bad)
     bad.write_text(text.replace("mass = 80.5", 'mass = "heavy"', 1))
-    with pytest.raises(ValueError, match=r"bad\.toml: `\[vehicle\]`: invalid type.*line"):
+    with pytest.raises(ValueError, match=r"bad\.toml: `vehicle\.mass`: invalid type.*line"):
         Model.from_toml(bad)
     inertia = "inertia = [[17.889, 0.0, 0.0], [0.0, 26.1, 0.0], [0.0, 0.0, 29.326]]"
     assert inertia in text

@@ -233,10 +233,26 @@ impl Body {
 impl Model {
     /// Parse and validate a TOML description. `source` names it in error messages.
     pub fn from_toml_str(text: &str, source: &str) -> Result<Model, ModelError> {
-        let spec: ModelSpec = toml::from_str(text).map_err(|e| ModelError {
+        let syntax = |e: toml::de::Error| ModelError {
             source_name: source.into(),
             key: table_at(text, e.span()),
             message: e.message().trim().to_string() + &line_hint(text, e.span()),
+        };
+        let de = toml::Deserializer::parse(text).map_err(syntax)?;
+        // serde_path_to_error names the field a type error is in (`links[1].mass`), where
+        // the TOML error alone gives only a span.
+        let spec: ModelSpec = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            ModelError {
+                source_name: source.into(),
+                key: if path.is_empty() || path == "." {
+                    table_at(text, inner.span())
+                } else {
+                    path
+                },
+                message: inner.message().trim().to_string() + &line_hint(text, inner.span()),
+            }
         })?;
         Model::from_spec(spec).map_err(|e| e.in_source(source))
     }
