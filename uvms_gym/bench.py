@@ -86,7 +86,49 @@ def measure_all(cases: list, seconds: float, repeat: int) -> dict:
     return best
 
 
+def _rss_mib() -> float:
+    """Resident set size of this process, MiB (Linux /proc; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+    except OSError:
+        return 0.0
+    import os
+
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def soak(args: argparse.Namespace) -> int:
+    """``--soak STEPS``: STEPS env steps of UVMS-v0 (N = 1024, random actions in [−1.5, 1.5]
+    so that some episodes saturate, diverge or end, autoreset on), reporting the resident
+    memory at start, after the first tenth and at the end. Not part of CI."""
+    n, mode = 1024, args.soak_mode
+    env = UVMSVectorEnv(n, num_threads=0, action_mode=mode)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    actions = rng.uniform(-1.5, 1.5, (16, n, env.single_action_space.shape[0])).astype(np.float32)
+    calls = max(1, int(args.soak) // n)
+    rss0, start, ended = _rss_mib(), time.perf_counter(), 0
+    rss_warm = rss0
+    for k in range(calls):
+        _, _, term, trunc, _ = env.step(actions[k % 16])
+        ended += int(term.sum() + trunc.sum())
+        if k == calls // 10:
+            rss_warm = _rss_mib()
+    elapsed = time.perf_counter() - start
+    rss1 = _rss_mib()
+    print(
+        f"soak: {calls * n:,} env steps ({mode}, N = {n}) in {elapsed:.0f} s, {ended:,} episodes "
+        f"ended; RSS {rss0:.1f} MiB at start, {rss_warm:.1f} MiB after a tenth, "
+        f"{rss1:.1f} MiB at the end ({rss1 - rss_warm:+.1f} MiB over the last nine tenths)"
+    )
+    env.close()
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.soak:
+        return soak(args)
     sizes = [int(s) for s in args.sizes.split(",")]
     mode_sizes = [int(s) for s in args.mode_sizes.split(",")] if args.mode_sizes else []
     cases: list = [_UVMSCase(n, t) for n in sorted(set(sizes) | set(mode_sizes)) for t in (1, 2)]
@@ -190,4 +232,11 @@ def add_parser(sub) -> None:
     p.add_argument("--repeat", type=int, default=3, help="rounds (the best window is kept)")
     p.add_argument("--out", default="out/bench.md")
     p.add_argument("--machine", default="this machine")
+    p.add_argument(
+        "--soak",
+        type=float,
+        default=0,
+        help="instead: a soak run of this many env steps (e.g. 1e7), reporting memory",
+    )
+    p.add_argument("--soak-mode", default="torque", help="action mode of the soak run")
     p.set_defaults(func=run)
