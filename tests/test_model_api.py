@@ -245,3 +245,26 @@ def test_energy_drift_at_the_env_defaults():
             kinetic, potential = m.energy(eta, q, zeta)
             drift, peak = max(drift, abs(kinetic + potential - e0)), max(peak, kinetic)
         assert drift < 1e-4 * peak, (payload, drift, peak)
+
+
+@pytest.mark.parametrize("name", ["paper-planar", "paper-6dof"])
+def test_models_pickle_deepcopy_and_cloudpickle_exactly(name):
+    import copy
+    import pickle
+
+    import cloudpickle
+
+    model = Model.preset(name).with_payload(3.3, 0.001)
+    eta = np.array([0.1, 0, 0.3, 0, 0.2, 0]) if name == "paper-planar" else np.full(6, 0.2)
+    q = np.array([0.3, -0.2, 0.5])
+    for copied in (
+        pickle.loads(pickle.dumps(model)),
+        copy.deepcopy(model),
+        cloudpickle.loads(cloudpickle.dumps(model)),
+    ):
+        assert copied.to_toml() == model.to_toml()
+        np.testing.assert_array_equal(copied.mass_matrix(eta, q), model.mass_matrix(eta, q))
+        np.testing.assert_array_equal(
+            copied.bias_forces(eta, q, np.full(model.ndof, 0.3)),
+            model.bias_forces(eta, q, np.full(model.ndof, 0.3)),
+        )

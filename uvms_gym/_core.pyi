@@ -33,6 +33,8 @@ class Model:
         """Read a TOML model file (format: docs/model-format.md). Errors name file and key."""
     @staticmethod
     def from_toml_str(text: str, source: str = "<string>") -> Model: ...
+    def __reduce__(self) -> tuple[object, tuple[str, str]]:
+        """Pickling: the model travels as its exact description (to_toml)."""
     def to_toml(self) -> str:
         """The model's TOML description (round-trips through from_toml_str)."""
     def with_payload(self, mass: float, volume: float = 0.0) -> Model:

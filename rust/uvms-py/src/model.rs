@@ -103,6 +103,15 @@ impl PyModel {
         self.model.to_toml()
     }
 
+    /// Pickling (`pickle`, `copy.deepcopy`, cloudpickle): a model travels as its exact
+    /// description, `to_toml()` (shortest round-trip floats), rebuilt by `from_toml_str`.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (String, &'static str))> {
+        let ctor = slf.get_type().getattr("from_toml_str")?;
+        Ok((ctor, (slf.borrow().model.to_toml(), "<pickle>")))
+    }
+
     /// A copy with a payload of `mass` kg and `volume` m³ at the end-effector.
     #[pyo3(signature = (mass, volume = 0.0))]
     fn with_payload(&self, mass: f64, volume: f64) -> PyResult<Self> {
