@@ -63,6 +63,16 @@ pub(crate) struct Scheduler {
     /// one ended.
     epoch: Arc<AtomicUsize>,
     last_step_end: Option<std::time::Instant>,
+    /// The process the pool's threads live in. A `fork` copies the batch but not the
+    /// threads: the child finds another id and builds its own pool on first use.
+    pid: u32,
+}
+
+fn build_pool(threads: usize) -> Result<rayon::ThreadPool, TaskError> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| TaskError::invalid("num_threads", e.to_string()))
 }
 
 /// Largest thread count of a batch.
@@ -84,10 +94,7 @@ impl Scheduler {
         } else {
             threads
         };
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| TaskError::invalid("num_threads", e.to_string()))?;
+        let pool = build_pool(threads)?;
         // Each worker's scratch is built on its own thread: its heap blocks come from that
         // thread's allocator arena, away from the other workers' (no false sharing). The
         // last scratch is the calling thread's (it steps runs too).
@@ -98,7 +105,26 @@ impl Scheduler {
             pool,
             epoch: Arc::new(AtomicUsize::new(0)),
             last_step_end: None,
+            pid: std::process::id(),
         })
+    }
+
+    /// After a `fork`: a pool of the same size for this process. The parent's pool is
+    /// leaked, not dropped: its threads do not exist here, and its registry must not be
+    /// touched (a job sent to it would wait forever). The scratch slots were copied with
+    /// the rest of the memory and stay valid.
+    fn ensure_own_pool(&mut self) {
+        let pid = std::process::id();
+        if pid == self.pid {
+            return;
+        }
+        let threads = self.pool.current_num_threads();
+        if let Ok(pool) = build_pool(threads) {
+            std::mem::forget(std::mem::replace(&mut self.pool, pool));
+            self.epoch = Arc::new(AtomicUsize::new(0));
+            self.last_step_end = None;
+            self.pid = pid;
+        }
     }
 
     pub(crate) fn num_threads(&self) -> usize {
@@ -107,11 +133,12 @@ impl Scheduler {
 
     /// Run `f(scratch)` for every item of a parallel iterator on the pool (reset,
     /// controller actions: no keep-warm), each with its thread's scratch.
-    pub(crate) fn for_each<I, F>(&self, items: I, f: F)
+    pub(crate) fn for_each<I, F>(&mut self, items: I, f: F)
     where
         I: rayon::iter::IndexedParallelIterator,
         F: Fn(I::Item, &mut Worker) + Sync + Send,
     {
+        self.ensure_own_pool();
         // Release workers still spinning after a step.
         self.epoch.fetch_add(1, Ordering::AcqRel);
         let (pool, workers) = (&self.pool, &self.workers);
@@ -126,6 +153,7 @@ impl Scheduler {
     /// Step every environment of `whole`: on the calling thread alone for one thread or a
     /// small batch, else by guided claims of runs shared with the pool's workers.
     pub(crate) fn step(&mut self, whole: Chunk<'_>, sh: &Shared<'_>, dims: Dims) {
+        self.ensure_own_pool();
         let n = whole.len();
         if self.pool.current_num_threads() == 1 || n < SEQUENTIAL_BELOW {
             // One chunk on the calling thread: no hand-off latency (results are identical).
