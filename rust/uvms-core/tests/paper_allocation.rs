@@ -6,11 +6,15 @@ use uvms_core::paper::{scenario, Method, PaperSetup, Simulation};
 use uvms_core::Model;
 
 mod common;
-use common::allocations;
+use common::{allocations_here, watch_this_thread};
 
 #[test]
 fn closed_loop_step_does_not_allocate() {
     common::assert_counting();
+    // This thread's allocations only: the closed loop runs on the calling thread, and the
+    // test harness's own threads allocated now and then on a loaded machine (2-4 stray
+    // counts in slow runs, with the old code too).
+    watch_this_thread();
     for name in ["paper-planar", "paper-6dof"] {
         let base = Model::preset(name).unwrap();
         let setup = PaperSetup::new(&base);
@@ -22,11 +26,11 @@ fn closed_loop_step_does_not_allocate() {
             .unwrap();
         cl.reset(&nominal, &start, &traj, 0.0).unwrap();
         cl.step(&plant, &nominal, &mut state, &traj).unwrap();
-        let before = allocations();
+        let before = allocations_here();
         for _ in 0..50 {
             cl.step(&plant, &nominal, &mut state, &traj).unwrap();
         }
-        let after = allocations();
+        let after = allocations_here();
         assert_eq!(after - before, 0, "{name}: {} allocations", after - before);
         assert!(state.is_finite());
     }
