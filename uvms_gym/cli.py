@@ -33,7 +33,7 @@ def demo(args: argparse.Namespace) -> int:
     print(f"  M(q) eigenvalues: {np.linalg.eigvalsh(model.mass_matrix(eta0, q0)).round(3)}")
 
     if args.preset == "paper-planar":
-        names = ["smc", "smc-horizontal", "smc-ik", "smc-torque", *policies.SHIPPED]
+        names = ["smc", "smc-horizontal", "smc-han", "smc-ik", "smc-torque", *policies.SHIPPED]
         print(
             f"\n  Learned policies against the paper's controller: {len(names)} policies on "
             f"the same {args.episodes} seeded episodes of UVMS-v0 (uvms-gym compare)\n"
