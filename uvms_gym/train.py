@@ -247,6 +247,9 @@ def train(args: argparse.Namespace) -> Path:
     from uvms_gym.evaluation import run_episodes, summarize
 
     resume = Path(args.resume) if args.resume else None
+    init = Path(args.init_from) if getattr(args, "init_from", None) else None
+    if resume is not None and init is not None:
+        raise SystemExit("--resume and --init-from: give one (a resumed run keeps its start)")
     saved: dict[str, Any] = {}
     if resume is not None:
         if not (resume / "args.yml").is_file():
@@ -328,6 +331,29 @@ def train(args: argparse.Namespace) -> Path:
         if vn_path is not None:
             env = VecNormalize.load(str(vn_path), env.venv)
         model = algo_cls.load(model_path, env=env, device=args.device)
+    elif init is not None:
+        model_path, vn_path = init / "best" / "model.zip", init / "best" / "vecnormalize.pkl"
+        if not model_path.is_file():
+            found = _latest_checkpoint(init)
+            if found is None:
+                raise SystemExit(f"--init-from: no best model or checkpoint in {init}")
+            model_path, vn_path, _ = found
+        if vn_path is not None and vn_path.is_file():
+            env = VecNormalize.load(str(vn_path), env.venv)
+        model = algo_cls.load(model_path, env=env, device=args.device)
+        model.tensorboard_log = str(run_dir / "tb")
+        parent_meta = init / "meta.json"
+        parent = json.loads(parent_meta.read_text()) if parent_meta.is_file() else {}
+        meta.setdefault(
+            "init_from",
+            {
+                "run": str(init),
+                "model": str(model_path),
+                "timesteps": int(model.num_timesteps),
+                "wall_clock_seconds": parent.get("wall_clock_seconds"),
+                "env_kwargs": parent.get("env_kwargs"),
+            },
+        )
     else:
         model = algo_cls(
             hp.get("policy", "MlpPolicy"),
@@ -399,7 +425,8 @@ def train(args: argparse.Namespace) -> Path:
         name_prefix="model",
         save_vecnormalize=True,
     )
-    remaining = timesteps - model.num_timesteps
+    # A resumed run continues to `timesteps` in all; a new one (also --init-from) runs them.
+    remaining = timesteps - model.num_timesteps if resume is not None else timesteps
     if remaining > 0:
         model.learn(
             remaining,
@@ -512,6 +539,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--eval-episodes", type=int, help="held-out episodes per evaluation (64)")
     p.add_argument("--checkpoint-freq", help="env steps between checkpoints (1e6)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its checkpoint")
+    p.add_argument(
+        "--init-from",
+        metavar="RUN_DIR",
+        help="a new run that starts from another run's best model and VecNormalize "
+        "statistics (fine-tuning, e.g. under other --env-kwargs); meta.json records it",
+    )
     p.add_argument("--force", action="store_true", help="reuse an existing --run-dir")
     p.add_argument("--threads", type=int, help="native threads (1; 0 = all cores)")
     p.add_argument("--torch-threads", type=int, help="PyTorch threads (1)")
