@@ -120,6 +120,50 @@ def test_resume_continues_from_the_checkpoint(tiny_run, tmp_path):
     assert len(meta["commands"]) == 2 and "--resume" in meta["commands"][1]["command"]
 
 
+def test_init_from_starts_a_new_run_from_the_parents_best_model(tiny_run, tmp_path):
+    """Fine-tuning: the new run's first weights and normalisation are the parent's best
+    ones, its own steps count from 0, and meta.json names the parent."""
+    import pickle
+
+    import torch
+    from stable_baselines3 import PPO
+
+    run = tmp_path / "fine-tuned"
+    args = train_args(
+        run,
+        "--mode",
+        "residual",
+        "--init-from",
+        str(tiny_run),
+        "--timesteps",
+        "0",
+        "--hyperparams",
+        "n_envs=4",
+        "--eval-episodes",
+        "2",
+        "--env-kwargs",
+        *SHORT,
+        "w_energy=1.0",
+    )
+    train.train(args)
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["init_from"]["run"] == str(tiny_run) and meta["init_from"]["timesteps"] > 0
+    assert meta["env_kwargs"]["w_energy"] == 1.0
+    parent = PPO.load(tiny_run / "best" / "model.zip")
+    child = PPO.load(run / "model.zip")
+    for a, b in zip(parent.policy.parameters(), child.policy.parameters(), strict=True):
+        assert torch.equal(a, b)  # no steps: the weights are exactly the parent's
+    with open(tiny_run / "best" / "vecnormalize.pkl", "rb") as f:
+        vn_parent = pickle.load(f)
+    with open(run / "vecnormalize.pkl", "rb") as f:
+        vn_child = pickle.load(f)
+    # The child's statistics continue the parent's: learn() folds in its first reset only.
+    assert vn_child.obs_rms.count == vn_parent.obs_rms.count + 4
+    np.testing.assert_allclose(vn_child.obs_rms.mean, vn_parent.obs_rms.mean, rtol=0.1, atol=1e-3)
+    with pytest.raises(SystemExit, match="--resume and --init-from"):
+        train.train(train_args(run, "--resume", str(run), "--init-from", str(tiny_run)))
+
+
 def test_same_seeds_give_every_mode_the_same_episodes():
     seeds = [7, 123456, 2**40 + 3]
     draws = []

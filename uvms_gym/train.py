@@ -427,14 +427,15 @@ def train(args: argparse.Namespace) -> Path:
     )
     # A resumed run continues to `timesteps` in all; a new one (also --init-from) runs them.
     remaining = timesteps - model.num_timesteps if resume is not None else timesteps
-    if remaining > 0:
-        model.learn(
-            remaining,
-            callback=CallbackList([evaluator, ckpt]),
-            progress_bar=not args.no_progress,
-            reset_num_timesteps=resume is None,
-            tb_log_name="run",
-        )
+    # learn(0) runs no rollout but sets up the callbacks and the logger that the final
+    # evaluation writes to.
+    model.learn(
+        max(remaining, 0),
+        callback=CallbackList([evaluator, ckpt]),
+        progress_bar=not args.no_progress,
+        reset_num_timesteps=resume is None,
+        tb_log_name="run",
+    )
     final = evaluator.evaluate()
     model.save(run_dir / "model.zip")
     if vecnorm is not None:
