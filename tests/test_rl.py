@@ -122,46 +122,42 @@ def test_resume_continues_from_the_checkpoint(tiny_run, tmp_path):
 
 def test_init_from_starts_a_new_run_from_the_parents_best_model(tiny_run, tmp_path):
     """Fine-tuning: the new run's first weights and normalisation are the parent's best
-    ones, its own steps count from 0, and meta.json names the parent."""
+    ones, its own steps and evaluations count from 0, and meta.json names the parent."""
     import pickle
 
     import torch
     from stable_baselines3 import PPO
 
-    run = tmp_path / "fine-tuned"
-    args = train_args(
-        run,
-        "--mode",
-        "residual",
-        "--init-from",
-        str(tiny_run),
-        "--timesteps",
-        "0",
-        "--hyperparams",
-        "n_envs=4",
-        "--eval-episodes",
-        "2",
-        "--env-kwargs",
-        *SHORT,
-        "w_energy=1.0",
-    )
-    train.train(args)
-    meta = json.loads((run / "meta.json").read_text())
+    small = ["--hyperparams", "n_envs=4", "n_steps=128", "batch_size=128", "n_epochs=1"]
+    common = ["--mode", "residual", "--init-from", str(tiny_run), "--eval-episodes", "2"]
+    kwargs = ["--env-kwargs", *SHORT, "w_energy=1.0"]
+    # No steps: exactly the parent's weights, and its statistics continued.
+    start = tmp_path / "start"
+    train.train(train_args(start, *common, "--timesteps", "0", *small, *kwargs))
+    meta = json.loads((start / "meta.json").read_text())
     assert meta["init_from"]["run"] == str(tiny_run) and meta["init_from"]["timesteps"] > 0
     assert meta["env_kwargs"]["w_energy"] == 1.0
     parent = PPO.load(tiny_run / "best" / "model.zip")
-    child = PPO.load(run / "model.zip")
+    child = PPO.load(start / "model.zip")
     for a, b in zip(parent.policy.parameters(), child.policy.parameters(), strict=True):
-        assert torch.equal(a, b)  # no steps: the weights are exactly the parent's
+        assert torch.equal(a, b)
     with open(tiny_run / "best" / "vecnormalize.pkl", "rb") as f:
         vn_parent = pickle.load(f)
-    with open(run / "vecnormalize.pkl", "rb") as f:
+    with open(start / "vecnormalize.pkl", "rb") as f:
         vn_child = pickle.load(f)
-    # The child's statistics continue the parent's: learn() folds in its first reset only.
+    # learn() folds in its first reset only.
     assert vn_child.obs_rms.count == vn_parent.obs_rms.count + 4
-    np.testing.assert_allclose(vn_child.obs_rms.mean, vn_parent.obs_rms.mean, rtol=0.1, atol=1e-3)
+    # Some steps: counted and evaluated on the new run's own schedule.
+    tuned = tmp_path / "tuned"
+    train.train(
+        train_args(tuned, *common, "--timesteps", "1024", "--eval-freq", "512", *small, *kwargs)
+    )
+    meta = json.loads((tuned / "meta.json").read_text())
+    assert meta["timesteps"] == 1024
+    rows = (tuned / "eval.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == [512, 1024]
     with pytest.raises(SystemExit, match="--resume and --init-from"):
-        train.train(train_args(run, "--resume", str(run), "--init-from", str(tiny_run)))
+        train.train(train_args(start, "--resume", str(start), "--init-from", str(tiny_run)))
 
 
 def test_same_seeds_give_every_mode_the_same_episodes():

@@ -379,7 +379,8 @@ def train(args: argparse.Namespace) -> Path:
         def __init__(self, every: int):
             super().__init__()
             self.every = every
-            self.next = model.num_timesteps + every
+            # learn() counts a new run (also --init-from) from 0, a resumed one on.
+            self.next = (model.num_timesteps if resume is not None else 0) + every
 
         def evaluate(self) -> dict[str, float]:
             episodes, _ = run_episodes(
