@@ -247,3 +247,57 @@ def test_any_model_number_is_accepted_and_finite_or_rejected_by_key(line, value,
         return  # a model the task cannot use (named in the message)
     env.action_space.seed(0)
     run_a_few_steps(env, steps=5)
+
+
+MODEL_CALLS = [
+    "mass_matrix",
+    "bias_forces",
+    "restoring_forces",
+    "forward_dynamics",
+    "inverse_dynamics",
+    "end_effector",
+    "jacobian",
+    "centers",
+    "frames",
+    "energy",
+    "step",
+]
+MAGNITUDES = st.one_of(st.floats(-1e300, 1e300), st.floats(-10.0, 10.0), st.just(1e155))
+
+
+@FUZZ
+@given(
+    name=st.sampled_from(["paper-planar", "paper-6dof"]),
+    call=st.sampled_from(MODEL_CALLS),
+    x=st.lists(MAGNITUDES, min_size=24, max_size=24),
+)
+def test_model_api_at_any_state_is_finite_or_a_clear_error(name, call, x):
+    """Extreme but finite states (the issue: inverse_dynamics and energy at zeta = 1e155
+    returned inf where bias_forces raised): every Model output is finite, or ValueError
+    naming the call."""
+    model = Model.preset(name)
+    n = model.ndof
+    eta = np.array(x[:6])
+    if name == "paper-planar":
+        eta[[1, 3, 5]] = 0.0  # the non-free DOFs (a wrong value there is another error)
+    q, zeta, tau = np.array(x[6:9]), np.array(x[9 : 9 + n]), np.array(x[15 : 15 + n])
+    args = {
+        "mass_matrix": (eta, q),
+        "restoring_forces": (eta, q),
+        "end_effector": (eta, q),
+        "jacobian": (eta, q),
+        "centers": (eta, q),
+        "frames": (eta, q),
+        "bias_forces": (eta, q, zeta),
+        "energy": (eta, q, zeta),
+        "forward_dynamics": (eta, q, zeta, tau),
+        "inverse_dynamics": (eta, q, zeta, tau),
+        "step": (eta, q, zeta, tau, 0.01),
+    }[call]
+    try:
+        out = getattr(model, call)(*args)
+    except ValueError as e:
+        assert call in str(e) or "eta" in str(e) or "diverged" in str(e).lower(), str(e)
+        return
+    for part in out if isinstance(out, tuple) else (out,):
+        assert np.all(np.isfinite(part)), f"{call} returned a non-finite value"

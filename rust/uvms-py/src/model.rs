@@ -235,6 +235,7 @@ impl PyModel {
         let q = self.q_arg(q)?;
         self.configure(&eta, &q);
         dynamics::crba(&self.model, &mut self.data);
+        finite_out("mass_matrix", self.data.mass.as_slice())?;
         Ok(mout(py, &self.data.mass))
     }
 
@@ -275,6 +276,7 @@ impl PyModel {
             Terms::RESTORING,
             &mut out,
         );
+        finite_out("restoring_forces", &out)?;
         Ok(vout(py, &out))
     }
 
@@ -297,7 +299,9 @@ impl PyModel {
         )?;
         self.configure(&eta, &q);
         let mut out = vec![0.0; self.model.ndof()];
-        dynamics::forward(&self.model, &mut self.data, &zeta, &tau, &mut out).py()?;
+        dynamics::forward(&self.model, &mut self.data, &zeta, &tau, &mut out)
+            .py_field("forward_dynamics")?;
+        finite_out("forward_dynamics", &out)?;
         Ok(vout(py, &out))
     }
 
@@ -324,6 +328,7 @@ impl PyModel {
             Terms::ALL,
             &mut out,
         );
+        finite_out("inverse_dynamics", &out)?;
         Ok(vout(py, &out))
     }
 
@@ -338,6 +343,8 @@ impl PyModel {
         let q = self.q_arg(q)?;
         self.configure(&eta, &q);
         let p = kinematics::end_effector(&self.model, &self.data);
+        finite_out("end_effector", p.pos.as_slice())?;
+        finite_out("end_effector", p.rot.as_slice())?;
         Ok((vout(py, p.pos.as_slice()), m3out(py, &p.rot)))
     }
 
@@ -353,6 +360,7 @@ impl PyModel {
         self.configure(&eta, &q);
         let mut j = DMatrix::zeros(6, self.model.ndof());
         kinematics::jacobian(&self.model, &self.data, &mut j);
+        finite_out("jacobian", j.as_slice())?;
         Ok(mout(py, &j))
     }
 
@@ -367,6 +375,8 @@ impl PyModel {
         let q = self.q_arg(q)?;
         self.configure(&eta, &q);
         let (cg, cb) = kinematics::centers(&self.model, &self.data);
+        finite_out("centers", cg.as_slice())?;
+        finite_out("centers", cb.as_slice())?;
         Ok((vout(py, cg.as_slice()), vout(py, cb.as_slice())))
     }
 
@@ -383,6 +393,9 @@ impl PyModel {
         self.configure(&eta, &q);
         let mut poses = self.data.world.clone();
         poses.push(kinematics::end_effector(&self.model, &self.data));
+        for p in &poses {
+            finite_out("frames", p.pos.as_slice())?;
+        }
         let a = Array3::from_shape_fn((poses.len(), 4, 4), |(b, i, j)| match (i, j) {
             (3, 3) => 1.0,
             (3, _) => 0.0,
@@ -404,10 +417,12 @@ impl PyModel {
         let zeta = self.zeta_arg(zeta, "zeta", "[nu_free (body frame), qdot]")?;
         self.configure(&eta, &q);
         dynamics::crba(&self.model, &mut self.data);
-        Ok((
+        let e = [
             dynamics::kinetic_energy(&self.data, &zeta),
             kinematics::potential_energy(&self.model, &self.data),
-        ))
+        ];
+        finite_out("energy", &e)?;
+        Ok((e[0], e[1]))
     }
 
     /// Thrusts F = T⁺ τ_v (k,), N, for a free-DOF body wrench τ_v; with `saturate`, all
@@ -431,6 +446,7 @@ impl PyModel {
         if saturate {
             self.model.thrusters.saturate(&mut f);
         }
+        finite_out("allocate", &f)?;
         Ok(vout(py, &f))
     }
 
@@ -444,6 +460,7 @@ impl PyModel {
         let f = vec_arg(thrust, "thrust", &[k], "thrust of each thruster, N")?;
         let mut out = vec![0.0; self.model.nfree_vehicle()];
         self.model.thrusters.wrench(&f, &mut out);
+        finite_out("thrust_wrench", &out)?;
         Ok(vout(py, &out))
     }
 
@@ -451,7 +468,9 @@ impl PyModel {
     fn thruster_power(&self, thrust: &Bound<'_, PyAny>) -> PyResult<f64> {
         let k = self.model.thrusters.len();
         let f = vec_arg(thrust, "thrust", &[k], "thrust of each thruster, N")?;
-        Ok(self.model.thrusters.ideal_power(&f, self.model.env.rho))
+        let power = self.model.thrusters.ideal_power(&f, self.model.env.rho);
+        finite_out("thruster_power", &[power])?;
+        Ok(power)
     }
 
     /// Advance (eta, q, zeta) by `dt` s under constant τ (ndof) in `substeps` equal steps;
@@ -489,8 +508,9 @@ impl PyModel {
         let model = &self.model;
         let stepper = &mut self.stepper;
         py.detach(|| stepper.advance(model, &mut s, &tau, dt, substeps, scheme))
-            .py()?;
+            .py_field("step")?;
         let e = s.eta_for(&self.model);
+        finite_out("step", &e)?;
         let eta_out: Vec<f64> = if full {
             e.to_vec()
         } else {

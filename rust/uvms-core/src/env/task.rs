@@ -320,14 +320,17 @@ impl TaskConfig {
         )?;
         // The controller's period matters only where it runs as an inner loop; in torque
         // mode (also with `controller`, the SMC held for a step) it runs at control_dt.
+        within("controller_dt", self.controller_dt, 0.0, 1.0, false)?;
         if self.action_mode != ActionMode::Torque {
-            within(
-                "controller_dt",
-                self.controller_dt,
-                0.0,
-                self.control_dt,
-                false,
-            )?;
+            if !(self.controller_dt > 0.0 && self.controller_dt <= self.control_dt) {
+                return Err(TaskError::invalid(
+                    "controller_dt",
+                    format!(
+                        "expected a number in (0, control_dt = {}], got {:?}",
+                        self.control_dt, self.controller_dt
+                    ),
+                ));
+            }
             let inner = self.control_dt / self.controller_dt;
             if (inner - inner.round()).abs() > 1e-9 * inner {
                 return Err(TaskError::invalid(
