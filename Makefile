@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.deps-stamp
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: setup build demo test test-rust test-python lint bench clean
+.PHONY: setup build demo test test-rust test-python test-wheel wheel lint bench clean
 
 $(STAMP): requirements-dev.txt
 	$(PY) -m venv $(VENV)
@@ -36,10 +36,22 @@ test-rust:
 test-python: build
 	$(BIN)/python -m pytest -q
 
-test: lint test-rust test-python
+# An abi3 manylinux wheel in dist/, with the shipped policies and presets inside.
+wheel: $(STAMP)
+	$(BIN)/maturin build --release -q -o dist
+
+# The wheel alone: a clean venv, no Rust toolchain on PATH, gym.make + check_env + a
+# shipped policy (.ci/wheel_check.py).
+test-wheel: wheel
+	rm -rf .wheel-venv
+	$(PY) -m venv .wheel-venv
+	.wheel-venv/bin/python -m pip install -q $$(ls -t dist/uvms_gym-*.whl | head -1)
+	cd .ci && env -i PATH=/nonexistent HOME="$$HOME" ../.wheel-venv/bin/python wheel_check.py
+
+test: lint test-rust test-python test-wheel
 
 bench:
 	cargo bench -p uvms-core --bench dynamics
 
 clean:
-	rm -rf $(VENV) target
+	rm -rf $(VENV) .wheel-venv dist target

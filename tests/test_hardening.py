@@ -201,16 +201,26 @@ def test_far_goals_render_in_bounded_time_and_memory():
 
 
 def test_human_rendering_without_matplotlib_fails_at_make_time(monkeypatch):
+    """Without matplotlib, "human" is not declared (Gymnasium's check_env makes every
+    declared mode, and gym.make then offers its own HumanRendering wrapper), and asking
+    the envs for it directly is DependencyNotInstalled naming the extra, at make time."""
     import importlib.util
+
+    from uvms_gym.env import UVMSEnv
+    from uvms_gym.render import available_render_modes
+    from uvms_gym.vector_env import UVMSVectorEnv
 
     real = importlib.util.find_spec
     monkeypatch.setattr(
         importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name)
     )
-    with pytest.raises(gym.error.DependencyNotInstalled, match="matplotlib"):
-        gym.make("UVMS-v0", render_mode="human")
-    with pytest.raises(gym.error.DependencyNotInstalled, match="matplotlib"):
-        gym.make_vec("UVMS-v0", num_envs=2, render_mode="human")
+    assert available_render_modes() == ["rgb_array"]
+    with pytest.raises(gym.error.DependencyNotInstalled, match=r"uvms-gym\[plot\]"):
+        UVMSEnv(render_mode="human")
+    with pytest.raises(gym.error.DependencyNotInstalled, match=r"uvms-gym\[plot\]"):
+        UVMSVectorEnv(2, render_mode="human")
+    monkeypatch.undo()
+    assert available_render_modes() == ["rgb_array", "human"]
 
 
 # Model files: every number of a preset, replaced by anything.

@@ -10,7 +10,7 @@ import numpy as np
 
 from uvms_gym import _core
 from uvms_gym._core import Model
-from uvms_gym.render import EnvRendering, check_render_mode
+from uvms_gym.render import EnvRendering, available_render_modes, check_render_mode
 from uvms_gym.vector_env import (
     DEFAULT_FPS,
     FLAG_FIELDS,
@@ -24,7 +24,7 @@ from uvms_gym.vector_env import (
 class UVMSEnv(gym.Env):
     """One UVMS environment; arguments as :class:`uvms_gym.vector_env.UVMSVectorEnv`."""
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": DEFAULT_FPS}
+    metadata = {"render_modes": available_render_modes(), "render_fps": DEFAULT_FPS}
 
     def __init__(
         self,

@@ -23,20 +23,30 @@ PATH = (80, 200, 120)
 THRUST = (90, 190, 255)
 
 
+def _has_matplotlib() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
+
+
+def available_render_modes() -> list[str]:
+    """The render modes this install can make: "rgb_array" always (numpy only), "human"
+    only with matplotlib (its window), so that Gymnasium's ``check_env``, which makes every
+    declared mode, passes on a plain install."""
+    return ["rgb_array", "human"] if _has_matplotlib() else ["rgb_array"]
+
+
 def check_render_mode(render_mode: str | None, modes: list[str]) -> None:
-    """At make time: an unknown render mode is a ValueError, and "human" without
-    matplotlib (its window) is Gymnasium's ``DependencyNotInstalled``, naming the extra."""
+    """At make time: "human" without matplotlib (its window) is Gymnasium's
+    ``DependencyNotInstalled``, naming the extra; any other unknown mode a ValueError."""
+    if render_mode == "human" and not _has_matplotlib():
+        raise gym.error.DependencyNotInstalled(
+            'render_mode="human" shows frames with matplotlib, which is not installed: '
+            "pip install 'uvms-gym[plot]' (or matplotlib); render_mode=\"rgb_array\" "
+            "needs nothing"
+        )
     if render_mode not in (None, *modes):
         raise ValueError(f"render_mode: expected None or one of {modes}, got {render_mode!r}")
-    if render_mode == "human":
-        import importlib.util
-
-        if importlib.util.find_spec("matplotlib") is None:
-            raise gym.error.DependencyNotInstalled(
-                'render_mode="human" shows frames with matplotlib, which is not installed: '
-                "pip install 'uvms-gym[plot]' (or matplotlib); render_mode=\"rgb_array\" "
-                "needs nothing"
-            )
 
 
 class EnvRendering:

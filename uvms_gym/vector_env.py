@@ -17,7 +17,7 @@ from gymnasium.vector.utils import batch_space
 
 from uvms_gym import _core
 from uvms_gym._core import Model
-from uvms_gym.render import EnvRendering, check_render_mode
+from uvms_gym.render import EnvRendering, available_render_modes, check_render_mode
 
 #: Control steps per second of simulated time at the default 20 ms period.
 DEFAULT_FPS = 50
@@ -152,7 +152,7 @@ class UVMSVectorEnv(VectorEnv):
             weights, ...; ``uvms_gym._core.TASK_KEYS`` lists them).
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": DEFAULT_FPS}
+    metadata = {"render_modes": available_render_modes(), "render_fps": DEFAULT_FPS}
 
     def __init__(
         self,
