@@ -323,14 +323,19 @@ def train(args: argparse.Namespace) -> Path:
     # Written now as well as at the end, so that an interrupted run can be resumed.
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
 
+    def load(model_path: Path, vn_path: Path | None):
+        """A saved model on this run's env, with its VecNormalize statistics if any."""
+        nonlocal env
+        if vn_path is not None and vn_path.is_file():
+            env = VecNormalize.load(str(vn_path), env.venv)
+        return algo_cls.load(model_path, env=env, device=args.device)
+
     if resume is not None:
         found = _latest_checkpoint(run_dir)
         if found is None:
             raise SystemExit(f"--resume: no checkpoint in {run_dir / 'checkpoints'}")
         model_path, vn_path, _ = found
-        if vn_path is not None:
-            env = VecNormalize.load(str(vn_path), env.venv)
-        model = algo_cls.load(model_path, env=env, device=args.device)
+        model = load(model_path, vn_path)
     elif init is not None:
         model_path, vn_path = init / "best" / "model.zip", init / "best" / "vecnormalize.pkl"
         if not model_path.is_file():
@@ -338,9 +343,7 @@ def train(args: argparse.Namespace) -> Path:
             if found is None:
                 raise SystemExit(f"--init-from: no best model or checkpoint in {init}")
             model_path, vn_path, _ = found
-        if vn_path is not None and vn_path.is_file():
-            env = VecNormalize.load(str(vn_path), env.venv)
-        model = algo_cls.load(model_path, env=env, device=args.device)
+        model = load(model_path, vn_path)
         model.tensorboard_log = str(run_dir / "tb")
         parent_meta = init / "meta.json"
         parent = json.loads(parent_meta.read_text()) if parent_meta.is_file() else {}

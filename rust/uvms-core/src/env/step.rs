@@ -243,19 +243,22 @@ pub(crate) fn step_env(
         energy
     };
     let mut reward = observe(sh, w, env, row.obs, row.info, energy, flags);
-    if !flags.diverged && !outputs_finite(row.obs, row.info, reward) {
-        // A finite state with a non-finite output (an observation beyond float32, a
-        // reward overflow): a divergence like any other, so the last state is restored.
-        flags = Flags {
-            diverged: true,
-            speed_exceeded: false,
-        };
-        w.state.copy_from(&w.backup);
-        store(w, &mut env.slots);
-        reward = observe(sh, w, env, row.obs, row.info, Energy::default(), flags);
+    // One finiteness pass on the usual path; the rest only when it fails.
+    if !outputs_finite(row.obs, row.info, reward) {
+        if !flags.diverged {
+            // A finite state with a non-finite output (an observation beyond float32, a
+            // reward overflow): a divergence like any other, so the last state is restored.
+            flags = Flags {
+                diverged: true,
+                speed_exceeded: false,
+            };
+            w.state.copy_from(&w.backup);
+            store(w, &mut env.slots);
+            reward = observe(sh, w, env, row.obs, row.info, Energy::default(), flags);
+        }
+        sanitize(row.obs, row.info, &mut reward);
     }
     *row.reward = reward;
-    sanitize(row.obs, row.info, row.reward);
     let tip_error = row.info[INFO_TIP];
     let joints_out = env
         .slots
