@@ -351,7 +351,16 @@ TASK_KEYS: list[str]
 INFO_FIELDS: list[str]
 
 class BatchState:
-    """An opaque saved batch state (``Batch.get_state``)."""
+    """A saved batch state (``Batch.get_state``). It pickles as its bytes (a few kB per
+    environment in the controller modes), which ``Batch.set_state`` of a batch made with
+    the same model, size and task settings decodes, in any process."""
+
+    def to_bytes(self) -> bytes:
+        """The state encoded: every array, each environment's model variation, RNG
+        stream, episode bookkeeping and controller (reference, caches), floats exact."""
+    @staticmethod
+    def from_bytes(data: bytes) -> BatchState:
+        """A state from ``to_bytes``; checked when ``Batch.set_state`` decodes it."""
 
 class Batch:
     """N native UVMS-v0 environments (docs/env.md). Use it through
@@ -369,10 +378,11 @@ class Batch:
         """``autoreset`` "next_step" or "same_step"; ``task``: any of TASK_KEYS."""
     def get_state(self) -> BatchState:
         """A copy of every environment's state (physics, model variation, controller
-        reference and caches, RNG stream, episode bookkeeping); in-process."""
+        reference and caches, RNG stream, episode bookkeeping)."""
     def set_state(self, state: BatchState) -> None:
-        """Restore a ``get_state`` of a batch of the same model, size and action mode
-        (ValueError naming ``state`` otherwise); stepping continues bit-identically."""
+        """Restore a ``get_state`` (live or from bytes) of a batch of the same model, size
+        and task settings (ValueError naming ``state`` otherwise: another model, size,
+        mode or setting, damaged bytes); stepping continues bit-identically."""
     @property
     def num_envs(self) -> int: ...
     @property

@@ -17,13 +17,14 @@ from uvms_gym.vector_env import (
     FLAG_FIELDS,
     MAX_SEED,
     EnvState,
+    PicklesWithState,
     StepBuffers,
     as_actions,
     resolve_model,
 )
 
 
-class UVMSEnv(gym.Env):
+class UVMSEnv(PicklesWithState, gym.Env):
     """One UVMS environment; arguments as :class:`uvms_gym.vector_env.UVMSVectorEnv`."""
 
     metadata = {"render_modes": available_render_modes(), "render_fps": DEFAULT_FPS}
@@ -37,6 +38,9 @@ class UVMSEnv(gym.Env):
     ):
         check_render_mode(render_mode, self.metadata["render_modes"])
         self.model = resolve_model(model)
+        self._init_args = dict(
+            model=self.model, render_mode=render_mode, num_threads=num_threads, **task
+        )
         self._batch = _core.Batch(self.model, 1, num_threads, "next_step", **task)
         self.render_mode = render_mode
         self.metadata = dict(self.metadata)
@@ -55,7 +59,7 @@ class UVMSEnv(gym.Env):
 
     def get_state(self) -> EnvState:
         """The env's full state (physics, controller, RNG streams, episode, last outputs);
-        ``set_state`` continues from it bit-identically. In-process only."""
+        ``set_state`` continues from it bit-identically. It pickles, and so does the env."""
         rng = copy.deepcopy(self._np_random)
         return EnvState(self._buf.get_state(), {"np_random": rng})
 

@@ -102,6 +102,30 @@ class EnvState:
     extra: dict[str, Any]
 
 
+class PicklesWithState:
+    """Pickling (``pickle``, ``copy.deepcopy``, cloudpickle) of an env that owns a native
+    batch: the env travels as the arguments it was made with (``_init_args``; the model as
+    its exact description), its Python attributes, and ``get_state()`` (whose native part
+    travels as bytes). Unpickling makes the env anew in the receiving process and restores
+    the state, so the copy continues bit-identically."""
+
+    # Attributes made by ``__init__`` from the arguments (the native batch and its views).
+    _REMADE = ("_batch", "_buf", "_rendering")
+    _init_args: dict[str, Any]
+
+    def __getstate__(self) -> dict[str, Any]:
+        attrs = {k: v for k, v in self.__dict__.items() if k not in self._REMADE}
+        attrs["_saved_state"] = self.get_state()  # type: ignore[attr-defined]
+        return attrs
+
+    def __setstate__(self, attrs: dict[str, Any]) -> None:
+        attrs = dict(attrs)
+        state = attrs.pop("_saved_state")
+        self.__init__(**attrs["_init_args"])  # type: ignore[misc]
+        self.__dict__.update(attrs)
+        self.set_state(state)  # type: ignore[attr-defined]
+
+
 class StepBuffers:
     """The preallocated arrays a native batch writes into: observations (N, obs_dim)
     float32, rewards (N,), termination/truncation flags (N,), info (N, len(INFO_FIELDS)),
@@ -162,7 +186,7 @@ class StepBuffers:
         self.obs, self.reward, self.terminated, self.truncated, self.info = out
 
 
-class UVMSVectorEnv(VectorEnv):
+class UVMSVectorEnv(PicklesWithState, VectorEnv):
     """N native UVMS environments (see ``docs/env.md``).
 
     Args:
@@ -200,6 +224,15 @@ class UVMSVectorEnv(VectorEnv):
         ):
             raise ValueError(f"num_envs: expected an integer >= 1, got {num_envs!r}")
         self.model = resolve_model(model)
+        self._init_args = dict(
+            num_envs=num_envs,
+            model=self.model,
+            num_threads=num_threads,
+            autoreset_mode=mode,
+            render_mode=render_mode,
+            copy=copy,
+            **task,
+        )
         autoreset = "next_step" if mode == AutoresetMode.NEXT_STEP else "same_step"
         self._batch = _core.Batch(self.model, int(num_envs), num_threads, autoreset, **task)
         self.num_envs = int(num_envs)
@@ -232,7 +265,7 @@ class UVMSVectorEnv(VectorEnv):
         """Every environment's full state: physics, model variation, the controller's
         reference and caches, RNG streams, episode bookkeeping and the last outputs.
         ``set_state`` on this env (or one made with the same arguments) continues from it
-        bit-identically. In-process only: the native part does not pickle (yet)."""
+        bit-identically. It pickles (the native part as bytes), and so does the env."""
         return EnvState(self._buf.get_state(), {"_seeded": self._seeded})
 
     def set_state(self, state: EnvState) -> None:

@@ -20,7 +20,7 @@
 use crate::model::Model;
 
 /// Running energy and effort totals of one episode.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq, Default)]
 pub struct EnergyMeter {
     /// Time accumulated, s.
     pub time: f64,

@@ -11,7 +11,7 @@ pub use crate::state::State;
 use nalgebra::{DVector, Quaternion, UnitQuaternion, Vector3, Vector4};
 
 /// Fixed-step integration scheme.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Integrator {
     /// Classical fourth-order Runge–Kutta (4 dynamics evaluations per step).
     #[default]
@@ -51,7 +51,7 @@ impl std::str::FromStr for Integrator {
     }
 }
 
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 struct Deriv {
     pos: Vector3<f64>,
     att: Vector4<f64>,
@@ -71,7 +71,7 @@ impl Deriv {
 }
 
 /// Integrator workspace for one model: stepping allocates nothing.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct Stepper {
     pub data: Data,
     k: [Deriv; 6],

@@ -47,7 +47,7 @@ pub fn cross_force(v: &Vector6<f64>, f: &Vector6<f64>) -> Vector6<f64> {
 
 /// A rigid transform of a child frame relative to its parent: a point with child
 /// coordinates `x` has parent coordinates `rot * x + pos`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
     /// Rotation from child to parent coordinates (columns: child axes in the parent).
     pub rot: Matrix3<f64>,

@@ -6,7 +6,7 @@ use crate::model::Model;
 use nalgebra::{DVector, UnitQuaternion, Vector3};
 
 /// Position, attitude, joint angles and generalised velocity of one UVMS.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
 pub struct State {
     /// Vehicle origin (centre of buoyancy) in the earth frame (NED), m.
     pub position: Vector3<f64>,

@@ -174,3 +174,98 @@ fn a_sequential_build_rejects_threads() {
     )
     .is_ok());
 }
+
+/// A state encoded to bytes and decoded by a new batch (made the same way, another thread
+/// count) continues bit-identically: every output of every later step, through autoresets,
+/// in every action mode, on both backends. Mismatched batches and damaged bytes are
+/// refused with an error naming `state`.
+#[test]
+fn an_encoded_state_continues_bit_identically_in_a_new_batch() {
+    use uvms_core::env::ActionMode;
+    for (name, mode, n, steps) in [
+        ("paper-planar", ActionMode::Torque, 9, 40),
+        ("paper-planar", ActionMode::Residual, 5, 25),
+        ("paper-planar", ActionMode::Nullspace, 5, 25),
+        ("paper-6dof", ActionMode::Residual, 3, 8),
+    ] {
+        let cfg = TaskConfig {
+            episode_seconds: 0.2,
+            obs_noise: 0.01,
+            randomize_hydrodynamics: true,
+            max_current: 0.3,
+            action_mode: mode,
+            ..TaskConfig::default()
+        };
+        let make = |threads| {
+            let model = Model::preset(name).unwrap();
+            Batch::new(model, cfg.clone(), n, threads, Autoreset::SameStep).unwrap()
+        };
+        let mut a = make(2);
+        let mut bufs = Bufs::new(&a);
+        let seeds: Vec<Option<u64>> = (0..n).map(|i| Some(7 + i as u64)).collect();
+        a.reset(&seeds, None, &mut bufs.obs, &mut bufs.info)
+            .unwrap();
+        let na = a.action_dim();
+        let acts = |k: usize| -> Vec<f32> { (0..n).flat_map(|i| action(i, k, na)).collect() };
+        for k in 0..steps {
+            bufs.step(&mut a, &acts(k));
+        }
+        let bytes = a.state().to_bytes().unwrap();
+        let mut b = make(1);
+        let decoded = b.state_from_bytes(&bytes).unwrap();
+        b.set_state(&decoded).unwrap();
+        let mut bufs_b = Bufs::new(&b);
+        let mut ended = 0;
+        for k in steps..3 * steps {
+            bufs.step(&mut a, &acts(k));
+            bufs_b.step(&mut b, &acts(k));
+            assert_eq!(bufs.obs, bufs_b.obs, "{name} {mode:?} step {k}");
+            assert_eq!(bufs.reward, bufs_b.reward);
+            assert_eq!((&bufs.te, &bufs.tr), (&bufs_b.te, &bufs_b.tr));
+            assert_eq!(bufs.info, bufs_b.info);
+            assert_eq!(bufs.ended, bufs_b.ended);
+            ended += bufs.ended.iter().filter(|e| **e).count();
+        }
+        assert!(ended > 0, "{name} {mode:?}: no autoreset in the run");
+
+        // Refused: another size, another task setting, damaged or foreign bytes.
+        let other = Batch::new(
+            Model::preset(name).unwrap(),
+            cfg.clone(),
+            n + 1,
+            1,
+            Autoreset::SameStep,
+        )
+        .unwrap();
+        let err = other.state_from_bytes(&bytes).unwrap_err().to_string();
+        assert!(
+            err.contains("state") && err.contains(&format!("{n} envs")),
+            "{err}"
+        );
+        let cfg2 = TaskConfig {
+            w_energy: cfg.w_energy + 0.01,
+            ..cfg.clone()
+        };
+        let other = Batch::new(
+            Model::preset(name).unwrap(),
+            cfg2,
+            n,
+            1,
+            Autoreset::SameStep,
+        );
+        let err = other
+            .unwrap()
+            .state_from_bytes(&bytes)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("task settings differ"), "{err}");
+        for bad in [
+            &bytes[..bytes.len() - 3],
+            &bytes[..20],
+            b"not a state".as_slice(),
+        ] {
+            let err = b.state_from_bytes(bad).unwrap_err().to_string();
+            assert!(err.contains("state"), "{err}");
+        }
+    }
+}

@@ -305,3 +305,88 @@ fn fixed_and_general_loops_run_the_same_whole_episode() {
     );
     assert!((ef - es).abs() < 1e-9 * es, "energy {ef} vs {es}");
 }
+
+/// One controller run from a start on `model` for `periods` control periods with γ set.
+fn drive(model: &Model, c: &mut dyn Controller, periods: usize, plant_state: &mut State) {
+    let plant = model.with_payload(1.5, 3e-4).unwrap();
+    let nominal = model.with_payload(0.0, 0.0).unwrap();
+    let mut data = Data::new(model);
+    let rot = plant_state.attitude.to_rotation_matrix().into_inner();
+    kinematics::update(
+        model,
+        &mut data,
+        &plant_state.position,
+        &rot,
+        plant_state.q.as_slice(),
+    );
+    let start = kinematics::end_effector(model, &data);
+    let line = TipTrajectory::line_by(
+        start,
+        Vector3::new(0.4, 0.1, 0.2),
+        Vector3::new(0.0, 0.1, 0.0),
+        0.0,
+        3.0,
+        TimeScaling::Cubic,
+    )
+    .unwrap();
+    let gamma = vec![0.05; model.ndof()];
+    for k in 0..periods {
+        if k % 7 == 3 {
+            c.set_gamma(&gamma);
+        }
+        c.control(&nominal, plant_state).unwrap();
+        c.advance(&plant, &nominal, plant_state, &line).unwrap();
+    }
+}
+
+/// `save` then `load` into a controller built the same way gives an identical controller
+/// (every field, caches included: their `Debug` text, which prints floats exactly), and
+/// both then produce the same outputs bit for bit: for the general loop and both fixed
+/// backends.
+#[test]
+fn a_loaded_controller_continues_bit_identically() {
+    for name in ["paper-planar", "paper-6dof"] {
+        let model = Model::preset(name).unwrap();
+        let nominal = model.with_payload(0.0, 0.0).unwrap();
+        let make = |fixed_form: bool| -> Box<dyn Controller> {
+            let g = general(&model, false);
+            if fixed_form {
+                fixed::compile(g, &nominal)
+            } else {
+                Box::new(g)
+            }
+        };
+        for fixed_form in [false, true] {
+            let mut a = make(fixed_form);
+            let mut s = State::zeros(&model);
+            s.q = DVector::from_fn(model.njoints(), |k, _| 0.2 - 0.1 * k as f64);
+            let line = TipTrajectory::hold(uvms_core::spatial::Pose::identity());
+            a.reset(&nominal, &s, &line, 0.0).unwrap();
+            drive(&model, a.as_mut(), 25, &mut s);
+            let bytes = a.save().unwrap();
+            let mut b = make(fixed_form);
+            assert_ne!(
+                format!("{a:?}"),
+                format!("{b:?}"),
+                "{name}: a fresh one differs"
+            );
+            b.load(&bytes).unwrap();
+            assert_eq!(
+                format!("{a:?}"),
+                format!("{b:?}"),
+                "{name} fixed={fixed_form}"
+            );
+            let mut s2 = s.clone();
+            drive(&model, a.as_mut(), 30, &mut s);
+            drive(&model, b.as_mut(), 30, &mut s2);
+            assert_eq!(s, s2, "{name} fixed={fixed_form}: plant states");
+            assert_eq!(a.actuators(), b.actuators());
+            assert_eq!(a.desired_zeta(), b.desired_zeta());
+            assert_eq!(a.energy(), b.energy());
+            // Damaged bytes are an error, never a panic; the controller is unchanged.
+            let before = format!("{b:?}");
+            assert!(b.load(&bytes[..bytes.len() / 2]).is_err());
+            assert_eq!(format!("{b:?}"), before);
+        }
+    }
+}

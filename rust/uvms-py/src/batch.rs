@@ -11,7 +11,7 @@ use numpy::{
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyDictMethods};
+use pyo3::types::{PyBytes, PyDict, PyDictMethods};
 use uvms_core::batch::{Autoreset, Batch, BatchState, StepBuffers, NINFO};
 use uvms_core::control::trajectory::TipTrajectory;
 use uvms_core::dynamics::kinematics;
@@ -264,14 +264,54 @@ fn writable<'py, T: numpy::Element>(
     })
 }
 
-/// An opaque saved batch state (`Batch.get_state`), valid in this process.
+/// A saved batch state (`Batch.get_state`): live in this process, or bytes (from pickling
+/// or `from_bytes`), decoded by the `Batch.set_state` that receives them.
+enum Saved {
+    Live(Box<BatchState>),
+    Encoded(Vec<u8>),
+}
+
 #[pyclass(name = "BatchState", module = "uvms_gym._core", frozen)]
-pub(crate) struct PyBatchState(BatchState);
+pub(crate) struct PyBatchState(Saved);
 
 #[pymethods]
 impl PyBatchState {
     fn __repr__(&self) -> String {
-        format!("{:?}", self.0)
+        match &self.0 {
+            Saved::Live(s) => format!("{s:?}"),
+            Saved::Encoded(b) => format!("BatchState({} encoded bytes)", b.len()),
+        }
+    }
+
+    /// The state as bytes (`from_bytes` takes them back, in any process).
+    fn to_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        match &self.0 {
+            Saved::Live(s) => {
+                let bytes = py.detach(|| s.to_bytes()).py()?;
+                Ok(PyBytes::new(py, &bytes))
+            }
+            Saved::Encoded(b) => Ok(PyBytes::new(py, b)),
+        }
+    }
+
+    /// A state from `to_bytes`; it is checked when a `Batch.set_state` decodes it.
+    #[staticmethod]
+    fn from_bytes(data: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let data = data.cast::<PyBytes>().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "data: expected bytes from BatchState.to_bytes(), got {}",
+                data.get_type().name().map_or("?".into(), |n| n.to_string())
+            ))
+        })?;
+        Ok(Self(Saved::Encoded(data.as_bytes().to_vec())))
+    }
+
+    /// Pickling: a state travels as its bytes.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let ctor = slf.get_type().getattr("from_bytes")?;
+        Ok((ctor, (slf.get().to_bytes(slf.py())?,)))
     }
 }
 
@@ -312,12 +352,20 @@ impl PyBatch {
 
     /// A copy of every environment's state (physics, controller, RNG, episode).
     fn get_state(&self) -> PyBatchState {
-        PyBatchState(self.batch.state())
+        PyBatchState(Saved::Live(Box::new(self.batch.state())))
     }
 
-    /// Restore a state from `get_state` of a batch of the same model, size and mode.
-    fn set_state(&mut self, state: &PyBatchState) -> PyResult<()> {
-        self.batch.set_state(&state.0).py()
+    /// Restore a state from `get_state` (or its bytes) of a batch of the same model, size
+    /// and task settings.
+    fn set_state(&mut self, py: Python<'_>, state: &PyBatchState) -> PyResult<()> {
+        match &state.0 {
+            Saved::Live(s) => self.batch.set_state(s).py(),
+            Saved::Encoded(b) => {
+                let batch = &mut self.batch;
+                py.detach(|| batch.state_from_bytes(b).and_then(|s| batch.set_state(&s)))
+                    .py()
+            }
+        }
     }
     #[getter]
     fn obs_dim(&self) -> usize {

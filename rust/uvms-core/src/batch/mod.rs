@@ -67,18 +67,87 @@ pub struct Batch {
 
 /// A saved copy of a batch's state ([`Batch::state`]): every environment's physics,
 /// model variation, controller (reference, caches), RNG stream and episode bookkeeping.
+/// [`BatchState::to_bytes`] encodes it for another process ([`Batch::state_from_bytes`]).
 #[derive(Clone)]
 pub struct BatchState {
     arrays: Arrays,
+    header: StateHeader,
+}
+
+/// What a state must match to be restored into a batch: the nominal model's description,
+/// the task settings, the sizes and the action mode.
+#[derive(Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct StateHeader {
+    /// The nominal model's name and exact description (`to_toml`).
     model: String,
-    /// (num_envs, obs_dim, action_dim) and the action mode of the batch it came from.
+    model_toml: String,
+    /// The task settings, as their `Debug` text (shortest round-trip floats).
+    task: String,
+    /// (num_envs, obs_dim, action_dim) and the action mode.
     dims: (usize, usize, usize),
     mode: ActionMode,
 }
 
+/// The encoded form of a [`BatchState`] (postcard): the arrays as they are, each
+/// environment's model as its variation of the nominal one, each controller as its own
+/// bytes ([`crate::control::Controller::save`]).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct EncodedState {
+    format: u32,
+    header: StateHeader,
+    pos: Vec<f64>,
+    att: Vec<f64>,
+    q: Vec<f64>,
+    zeta: Vec<f64>,
+    prev_action: Vec<f64>,
+    thrust: Vec<f64>,
+    meta: Vec<Meta>,
+    controllers: Vec<Option<Vec<u8>>>,
+}
+
+/// The version of [`EncodedState`]'s layout; bytes of another version are refused.
+const STATE_FORMAT: u32 = 1;
+/// The first bytes of an encoded state.
+const STATE_MAGIC: &[u8; 8] = b"uvmsstat";
+
 impl std::fmt::Debug for BatchState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "BatchState({} envs of `{}`)", self.dims.0, self.model)
+        write!(
+            f,
+            "BatchState({} envs of `{}`)",
+            self.header.dims.0, self.header.model
+        )
+    }
+}
+
+impl BatchState {
+    /// The state as bytes (for pickling): [`Batch::state_from_bytes`] of a batch made
+    /// with the same model, size and task settings, in any process, decodes it.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, TaskError> {
+        let a = &self.arrays;
+        let controllers = a
+            .controllers
+            .iter()
+            .map(|c| c.as_ref().map(|c| c.save()).transpose())
+            .collect::<Result<Vec<_>, String>>()
+            .map_err(|e| TaskError::invalid("state", format!("cannot encode a controller: {e}")))?;
+        let enc = EncodedState {
+            format: STATE_FORMAT,
+            header: self.header.clone(),
+            pos: a.pos.clone(),
+            att: a.att.clone(),
+            q: a.q.clone(),
+            zeta: a.zeta.clone(),
+            prev_action: a.prev_action.clone(),
+            thrust: a.thrust.clone(),
+            meta: a.meta.clone(),
+            controllers,
+        };
+        let mut out = STATE_MAGIC.to_vec();
+        let body = postcard::to_allocvec(&enc)
+            .map_err(|e| TaskError::invalid("state", format!("cannot encode: {e}")))?;
+        out.extend_from_slice(&body);
+        Ok(out)
     }
 }
 
@@ -133,7 +202,7 @@ impl Batch {
             line: TipTrajectory::hold(crate::spatial::Pose::identity()),
             rng: Pcg64Mcg::seed_from_u64(0),
             needs_reset: true,
-            payload: 0.0,
+            variation: None,
         };
         let mut meta = vec![meta; num_envs];
         for (i, m) in meta.iter_mut().enumerate() {
@@ -172,41 +241,141 @@ impl Batch {
     pub fn action_dim(&self) -> usize {
         self.action_dim
     }
-    /// A copy of the state of every environment (within this process: save and restore).
+    /// A copy of the state of every environment ([`BatchState::to_bytes`] encodes it).
     pub fn state(&self) -> BatchState {
         BatchState {
             arrays: self.arrays.clone(),
+            header: self.state_header(),
+        }
+    }
+
+    fn state_header(&self) -> StateHeader {
+        StateHeader {
             model: self.nominal.spec().name.clone(),
+            model_toml: self.nominal.to_toml(),
+            task: format!("{:?}", self.cfg),
             dims: (self.num_envs(), self.obs_dim, self.action_dim),
             mode: self.cfg.action_mode,
         }
     }
 
+    /// Why `state` (of `header`) does not fit this batch, if it does not.
+    fn check_header(&self, header: &StateHeader) -> Result<(), TaskError> {
+        let here = self.state_header();
+        let mismatch = |what: &str| {
+            Err(TaskError::invalid(
+                "state",
+                format!(
+                    "saved from {} envs of `{}` in {:?} mode (obs_dim {}, action_dim {}); this \
+                     batch is {} envs of `{}` in {:?} mode (obs_dim {}, action_dim {}){what}",
+                    header.dims.0,
+                    header.model,
+                    header.mode,
+                    header.dims.1,
+                    header.dims.2,
+                    here.dims.0,
+                    here.model,
+                    here.mode,
+                    here.dims.1,
+                    here.dims.2
+                ),
+            ))
+        };
+        if header.dims != here.dims || header.model != here.model || header.mode != here.mode {
+            return mismatch("");
+        }
+        if header.model_toml != here.model_toml {
+            return mismatch(": the models' descriptions differ");
+        }
+        if header.task != here.task {
+            return mismatch(": the task settings differ");
+        }
+        Ok(())
+    }
+
     /// Restore a state saved by [`Batch::state`] of a batch of the same model, size and
     /// task; stepping then continues exactly as from the saved moment.
     pub fn set_state(&mut self, state: &BatchState) -> Result<(), TaskError> {
-        let here = (self.num_envs(), self.obs_dim, self.action_dim);
-        let name = &self.nominal.spec().name;
-        if state.dims != here || &state.model != name || state.mode != self.cfg.action_mode {
-            return Err(TaskError::invalid(
-                "state",
-                format!(
-                    "saved from {} envs of `{}` in {:?} mode (obs_dim {}, action_dim {}); \
-                     this batch is {} envs of `{name}` in {:?} mode (obs_dim {}, action_dim {})",
-                    state.dims.0,
-                    state.model,
-                    state.mode,
-                    state.dims.1,
-                    state.dims.2,
-                    here.0,
-                    self.cfg.action_mode,
-                    here.1,
-                    here.2
-                ),
-            ));
-        }
+        self.check_header(&state.header)?;
         self.arrays = state.arrays.clone();
         Ok(())
+    }
+
+    /// Decode bytes of [`BatchState::to_bytes`] for this batch (same model, size and task
+    /// settings): each environment's model is the nominal one with its saved variation,
+    /// each controller one built for this batch with its saved state loaded.
+    pub fn state_from_bytes(&self, bytes: &[u8]) -> Result<BatchState, TaskError> {
+        let bad = |why: String| TaskError::invalid("state", why);
+        let body = bytes
+            .strip_prefix(STATE_MAGIC.as_slice())
+            .ok_or_else(|| bad("expected bytes of BatchState.to_bytes (no state header)".into()))?;
+        let enc: EncodedState = postcard::from_bytes(body)
+            .map_err(|e| bad(format!("corrupt or of another version ({e})")))?;
+        if enc.format != STATE_FORMAT {
+            return Err(bad(format!(
+                "encoded in format {}, this build reads format {STATE_FORMAT}",
+                enc.format
+            )));
+        }
+        self.check_header(&enc.header)?;
+        let n = self.num_envs();
+        let (nj, nd, nt) = (
+            self.nominal.njoints(),
+            self.nominal.ndof(),
+            self.nominal.thrusters.len(),
+        );
+        let lens = [
+            (enc.pos.len(), 3 * n, "pos"),
+            (enc.att.len(), 4 * n, "att"),
+            (enc.q.len(), nj * n, "q"),
+            (enc.zeta.len(), nd * n, "zeta"),
+            (enc.prev_action.len(), self.action_dim * n, "prev_action"),
+            (enc.thrust.len(), nt * n, "thrust"),
+            (enc.meta.len(), n, "meta"),
+            (enc.controllers.len(), n, "controllers"),
+        ];
+        if let Some((got, want, what)) = lens.iter().find(|(g, w, _)| g != w) {
+            return Err(bad(format!("{what}: {got} entries, expected {want}")));
+        }
+        let models = enc
+            .meta
+            .iter()
+            .map(|m| {
+                let mut model = self.nominal.clone();
+                if let Some(v) = &m.variation {
+                    model.apply_variation(&self.nominal, v);
+                }
+                model
+            })
+            .collect();
+        let template = &self.arrays.controllers[0];
+        let controllers = enc
+            .controllers
+            .iter()
+            .map(|saved| match (saved, template) {
+                (None, None) => Ok(None),
+                (Some(b), Some(t)) => {
+                    let mut c = t.boxed_clone();
+                    c.load(b).map_err(|e| bad(format!("a controller: {e}")))?;
+                    Ok(Some(c))
+                }
+                _ => Err(bad("controllers do not match the action mode".into())),
+            })
+            .collect::<Result<Vec<_>, TaskError>>()?;
+        Ok(BatchState {
+            arrays: Arrays {
+                models,
+                pos: enc.pos,
+                att: enc.att,
+                q: enc.q,
+                zeta: enc.zeta,
+                prev_action: enc.prev_action,
+                thrust: enc.thrust,
+                controllers,
+                meta: enc.meta,
+            },
+            header: enc.header,
+        })
     }
 
     pub fn num_threads(&self) -> usize {
@@ -248,7 +417,7 @@ impl Batch {
 
     /// The random payload mass (kg) of environment `i`'s episode.
     pub fn env_payload(&self, i: usize) -> f64 {
-        self.arrays.meta[i].payload
+        self.arrays.meta[i].payload()
     }
 
     /// The per-environment model of `i` (with its payload and variation).

@@ -26,7 +26,7 @@ use crate::model::Model;
 use nalgebra::DVector;
 
 /// Timing of the closed loop.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct LoopConfig {
     /// Control period Δt (s): τ is held constant over it.
     pub control_dt: f64,
@@ -105,6 +105,27 @@ pub trait Controller: Send + Sync + std::fmt::Debug {
     /// (ζ_d, ζ̇_d) of the current reference (ndof each).
     fn desired_zeta(&self) -> (&[f64], &[f64]);
     fn boxed_clone(&self) -> Box<dyn Controller>;
+    /// Its whole state (reference, caches, outputs, energy) as bytes: [`Self::load`] on a
+    /// controller built the same way (same model and settings) makes it continue
+    /// bit-identically.
+    fn save(&self) -> Result<Vec<u8>, String>;
+    /// Restore a state from [`Self::save`] of a controller built the same way.
+    fn load(&mut self, bytes: &[u8]) -> Result<(), String>;
+}
+
+/// `value` as bytes (postcard: serde, each f64 as its 8 bytes, so floats round-trip).
+pub(crate) fn save_bytes<T: serde::Serialize>(value: &T) -> Result<Vec<u8>, String> {
+    postcard::to_allocvec(value).map_err(|e| e.to_string())
+}
+
+/// Overwrite `value` with the one `bytes` encodes ([`save_bytes`]); on an error it is left
+/// as it was.
+pub(crate) fn load_bytes<T: serde::de::DeserializeOwned>(
+    value: &mut T,
+    bytes: &[u8],
+) -> Result<(), String> {
+    *value = postcard::from_bytes(bytes).map_err(|e| e.to_string())?;
+    Ok(())
 }
 
 impl Clone for Box<dyn Controller> {
@@ -165,10 +186,16 @@ impl Controller for ClosedLoop {
     fn boxed_clone(&self) -> Box<dyn Controller> {
         Box::new(self.clone())
     }
+    fn save(&self) -> Result<Vec<u8>, String> {
+        save_bytes(self)
+    }
+    fn load(&mut self, bytes: &[u8]) -> Result<(), String> {
+        load_bytes(self, bytes)
+    }
 }
 
 /// One environment's controller stack: reference generator, SMC, stepper and energy meter.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct ClosedLoop {
     pub reference: ReferenceGenerator,
     pub smc: SlidingModeController,

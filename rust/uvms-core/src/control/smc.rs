@@ -78,7 +78,7 @@ pub fn right_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 /// How K2 is chosen (see the module documentation).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum K2Rule {
     /// K2 = diag(`k2`) only.
     Constant,
@@ -107,7 +107,7 @@ impl std::str::FromStr for K2Rule {
 
 /// The controller's assumption about the unknown payload: a point mass at the tool
 /// origin of at most `mass` kg and `volume` m³.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq, Default)]
 pub struct PayloadBound {
     pub mass: f64,
     pub volume: f64,
@@ -127,7 +127,7 @@ pub struct PayloadBound {
 ///   a 3° joint error then saturates the thrusters).
 /// * Boundary-layer gain k_layer,i(q) = `layer_rate`_i · m_i(q), m_i = 1/(M̂⁻¹)_ii the
 ///   apparent inertia of DOF i, and Φ_i = max(K2_i/k_layer,i, Φ_min,i).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
 pub struct SmcConfig {
     /// Λ (1/s), > 0.
     pub lambda: Vec<f64>,
@@ -299,7 +299,7 @@ impl SmcConfig {
 }
 
 /// Everything the controller computed at one control step (preallocated).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
 pub struct SmcOutput {
     /// e, ė, s, ζ_r, ζ̇_r (ndof each).
     pub e: DVector<f64>,
@@ -380,7 +380,7 @@ pub(crate) fn apply_actuators(
 }
 
 /// The sliding-mode controller: configuration plus scratch (allocation-free `compute`).
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct SlidingModeController {
     pub config: SmcConfig,
     data: Data,

@@ -14,7 +14,7 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 /// Time scaling s(τ) on τ = (t − t₀)/T ∈ [0, 1], with s(0) = 0, s(1) = 1 and zero
 /// velocity at both ends.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum TimeScaling {
     /// s = 3τ² − 2τ³ (the paper's "cubic polynomial" profile; acceleration jumps at the
     /// ends).
@@ -68,7 +68,7 @@ impl std::str::FromStr for TimeScaling {
 }
 
 /// The desired tool frame at one instant, earth frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct TipTarget {
     /// Tool-frame origin, m.
     pub position: Vector3<f64>,
@@ -106,7 +106,7 @@ impl TipTarget {
 
 /// A tool-frame trajectory in the earth frame. Small and `Copy`: store one per
 /// environment.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
 pub enum TipTrajectory {
     /// Hold one pose for all t.
     Hold { pose: Pose },

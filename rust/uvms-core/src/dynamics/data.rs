@@ -7,7 +7,7 @@ use crate::spatial::Pose;
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 
 /// Scratch buffers sized for one model. Not shared between threads.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct Data {
     /// Body `i ≥ 1` in its parent's frame at the current q (index 0 unused).
     pub local: Vec<Pose>,

@@ -37,7 +37,7 @@ const GL_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
 const GL_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
 
 /// One body's in-plane scratch (see [`PlanarData`]).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, Default)]
 pub(crate) struct BodyScratch {
     /// The body in its parent's frame (unused for the vehicle) and in the earth frame.
     pub local: Pose2,
@@ -60,7 +60,7 @@ pub(crate) struct BodyScratch {
 
 /// Per-thread scratch for the in-plane algorithms (part of [`Data`]): one record per body,
 /// filled by [`update`] or [`sync_from_spatial`] (poses) and by the algorithms.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub(crate) struct PlanarData {
     pub bodies: Vec<BodyScratch>,
 }
@@ -142,7 +142,7 @@ fn solve_spd3(a: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
 /// A planar rigid transform, child relative to parent: the x–z block
 /// `[[r00, r02], [r20, r22]]` of a rotation about y (child → parent) and the x, z
 /// components of the child origin in the parent, m.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Pose2 {
     pub r00: f64,
     pub r02: f64,

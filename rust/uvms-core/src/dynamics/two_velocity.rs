@@ -29,7 +29,7 @@ impl TwoVelocityTerms {
 }
 
 /// Scratch of the two-velocity RNEA (allocated once per model).
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct RneaScratch {
     v: Vec<Vector6<f64>>,
     w: Vec<Vector6<f64>>,

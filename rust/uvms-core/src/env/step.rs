@@ -13,19 +13,28 @@ use crate::dynamics::kinematics;
 use crate::energy::EnergyMeter;
 use crate::env::{self, ActionMode, Autoreset, TaskConfig};
 use crate::integrate::{Integrator, State, Stepper};
-use crate::model::Model;
+use crate::model::{Model, Variation};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand_pcg::Pcg64Mcg;
 
 /// Per-environment bookkeeping (small, not numeric state).
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub(crate) struct Meta {
     pub(crate) time: f64,
     pub(crate) steps: u64,
     pub(crate) line: TipTrajectory,
     pub(crate) rng: Pcg64Mcg,
     pub(crate) needs_reset: bool,
-    pub(crate) payload: f64,
+    /// The model variation of the episode (`None` before the first reset): the
+    /// environment's model is the nominal one with it applied.
+    pub(crate) variation: Option<Variation>,
+}
+
+impl Meta {
+    /// The random payload mass of the episode, kg.
+    pub(crate) fn payload(&self) -> f64 {
+        self.variation.map_or(0.0, |v| v.payload_mass)
+    }
 }
 
 /// Read-only context of a step, shared by every environment.
@@ -139,7 +148,7 @@ pub(crate) fn reset_env(cfg: &TaskConfig, nominal: &Model, w: &mut Worker, env: 
             .unwrap_or(TipTrajectory::hold(start));
     env.slots.meta.time = 0.0;
     env.slots.meta.steps = 0;
-    env.slots.meta.payload = draw.variation.payload_mass;
+    env.slots.meta.variation = Some(draw.variation);
     env.slots.meta.needs_reset = false;
     if let Some(cl) = env.slots.controller.as_mut() {
         // A new episode: no null-space action yet (γ of the last episode must not leak).
@@ -579,7 +588,7 @@ pub(crate) fn observe(
         jp2,
         jp3,
         eta[4],
-        env.slots.meta.payload,
+        env.slots.meta.payload(),
         env.slots.meta.time,
         0.0,
         if flags.diverged { 1.0 } else { 0.0 },

@@ -61,7 +61,7 @@ impl Body {
 }
 
 /// A per-environment variation of a model (see [`Model::apply_variation`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct Variation {
     /// Payload added at the tool-frame origin, kg and m³.
     pub payload_mass: f64,

@@ -33,7 +33,7 @@ use nalgebra::{
 };
 
 /// What the resolver needs at one configuration, from the [`Backend`].
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct TaskKinematics<const N: usize> {
     /// Task error [p_d − p; log(R_d Rᵀ)] of the tool frame, earth frame (m, rad).
     pub error: [f64; 6],
@@ -64,7 +64,7 @@ impl<const N: usize> Default for TaskKinematics<N> {
 }
 
 /// The nominal model's terms of the SMC at one state, from the [`Backend`].
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct ControlDynamics<const N: usize> {
     /// M ζ̇_r + C(q, ζ) ζ_r + D(ζ) ζ_r + G (the two-velocity RNEA, joint friction included).
     pub tau: SVector<f64, N>,
@@ -90,7 +90,7 @@ impl<const N: usize> Default for ControlDynamics<N> {
 
 /// A vehicle pose error in the body frame and its exact time derivative (the SMC's e and ė
 /// for the vehicle, see [`crate::control::smc`]).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, Default)]
 pub struct PoseError {
     pub position: Vector3<f64>,
     pub orientation: Vector3<f64>,
@@ -106,7 +106,9 @@ pub struct VehiclePose<'a> {
 }
 
 /// Kinematics and nominal dynamics of one kind of model for the fixed-size loop.
-pub trait Backend<const N: usize>: Clone + Send + Sync + std::fmt::Debug + 'static {
+pub trait Backend<const N: usize>:
+    Clone + Send + Sync + std::fmt::Debug + serde::Serialize + serde::de::DeserializeOwned + 'static
+{
     /// Task error, tool and centre Jacobians and roll/pitch at configuration (`pose`,
     /// joint angles `q`) for the tool target `target`, into `out` (entries that are zero for
     /// the backend's kind of model may be left as they are: `out` is only ever written by
@@ -145,14 +147,14 @@ pub trait Backend<const N: usize>: Clone + Send + Sync + std::fmt::Debug + 'stat
 }
 
 /// A reference configuration: vehicle origin, attitude, joints.
-#[derive(Clone, Copy, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug)]
 struct Cfg<const J: usize> {
     pos: Vector3<f64>,
     att: UnitQuaternion<f64>,
     q: SVector<f64, J>,
 }
 
-#[derive(Clone, Copy, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug)]
 struct CfgRate<const J: usize> {
     pos: Vector3<f64>,
     att: Vector4<f64>,
@@ -170,13 +172,14 @@ impl<const J: usize> CfgRate<J> {
 }
 
 /// The settings of [`crate::control::redundancy::ResolverConfig`] in fixed form.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 struct Resolver<const N: usize, const M: usize, const J: usize> {
     kappa: f64,
     task_gain: f64,
     kappa_ramp: f64,
     threshold: f64,
     max_damping: f64,
+    #[serde(with = "serde_big_array::BigArray")]
     rows: [usize; M],
     w1: Vector3<f64>,
     w2: SVector<f64, J>,
@@ -184,6 +187,7 @@ struct Resolver<const N: usize, const M: usize, const J: usize> {
     buffer_start: f64,
     buffer_weight: f64,
     /// Per joint: q_max + q_min and 1 / (q_max − q_min), rad and 1/rad.
+    #[serde(with = "serde_big_array::BigArray")]
     limits: [(f64, f64); J],
     /// For each free DOF k < NF: its index in ν (0..6).
     free: [usize; 6],
@@ -192,7 +196,9 @@ struct Resolver<const N: usize, const M: usize, const J: usize> {
 }
 
 /// The whole loop for one environment: reference generator, SMC and plant stepper.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
+// `Backend` already requires serde of B.
+#[serde(bound(serialize = "", deserialize = ""))]
 pub struct FixedLoop<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: usize>
 {
     backend: B,
@@ -225,7 +231,7 @@ pub struct FixedLoop<B: Backend<N>, const N: usize, const M: usize, const NF: us
     kin: TaskKinematics<N>,
 }
 
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 struct Smc<const N: usize> {
     lambda: SVector<f64, N>,
     /// √Γ_a Γ_b factors of K1.
@@ -791,6 +797,14 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
 
     fn boxed_clone(&self) -> Box<dyn Controller> {
         Box::new(self.clone())
+    }
+
+    fn save(&self) -> Result<Vec<u8>, String> {
+        crate::control::save_bytes(self)
+    }
+
+    fn load(&mut self, bytes: &[u8]) -> Result<(), String> {
+        crate::control::load_bytes(self, bytes)
     }
 }
 

@@ -17,7 +17,7 @@ use nalgebra::{Matrix3, SVector, UnitQuaternion, Vector3};
 /// truncated below 1e-20), equal to `sin_cos` to rounding. The resolutions of one reference
 /// period and the controller at the plant state all evaluate joint angles within a few
 /// milliradians of each other, so almost every evaluation takes the short path.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 struct TrigCache {
     angle: [f64; planar::MAX_BODIES],
     sin: [f64; planar::MAX_BODIES],
@@ -65,7 +65,7 @@ impl TrigCache {
 }
 
 /// In-plane kinematics and dynamics, with the per-model constants precomputed.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct Planar {
     data: Data,
     trig: TrigCache,

@@ -14,7 +14,7 @@ use crate::model::Model;
 use nalgebra::{SVector, Vector3};
 
 /// Spatial kinematics and dynamics on a model's [`Data`].
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct Spatial {
     data: Data,
     scratch: RneaScratch,

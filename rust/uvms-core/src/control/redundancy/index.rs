@@ -7,7 +7,7 @@ use crate::model::Model;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
 /// Weights of the performance index (Eq. 23), all diagonal and ≥ 0.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
 pub struct IndexWeights {
     /// diag(W1) on d = r_CG − r_CB (earth frame x, y, z), 1/m².
     pub w1: [f64; 3],
@@ -25,7 +25,7 @@ pub struct IndexWeights {
 /// is at most β and w/2 per joint at a limit. Not part of the paper's index (Eq. 23), whose
 /// quadratic J_p2 alone lets the paper's controller reach the limits on some tasks (see
 /// `docs/env.md`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct LimitBuffer {
     /// β ∈ [0, 1): where the buffer starts, as a fraction of each joint's half range.
     pub start: f64,
@@ -122,7 +122,7 @@ impl IndexWeights {
 }
 
 /// The three terms of J_p at one configuration.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq, Default)]
 pub struct IndexValue {
     /// ½ dᵀ W1 d.
     pub j1: f64,
@@ -213,7 +213,7 @@ pub fn center_jacobians(
 
 /// The performance index J_p (Eq. 23) with its ζ-gradient; holds its weights and the
 /// scratch for the centre Jacobians.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct PerformanceIndex {
     pub weights: IndexWeights,
     jcg: DMatrix<f64>,

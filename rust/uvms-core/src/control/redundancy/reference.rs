@@ -22,7 +22,7 @@ pub fn ramp(duration: f64, u: f64) -> f64 {
 }
 
 /// The desired state the controller tracks.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
 pub struct DesiredState {
     /// η_d: vehicle origin (earth frame, m) and attitude (body → earth).
     pub position: Vector3<f64>,
@@ -54,7 +54,7 @@ impl DesiredState {
 }
 
 /// The reference at time `t`: desired state, tool target and what the resolver saw.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
 pub struct Reference {
     pub t: f64,
     pub desired: DesiredState,
@@ -62,14 +62,14 @@ pub struct Reference {
     pub info: ResolveInfo,
 }
 
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 struct Cfg {
     pos: Vector3<f64>,
     att: UnitQuaternion<f64>,
     q: DVector<f64>,
 }
 
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 struct CfgRate {
     pos: Vector3<f64>,
     att: Vector4<f64>,
@@ -80,7 +80,7 @@ struct CfgRate {
 /// integrated by RK4 (steps of at most `max_step`) from the plant's start; ζ̇_d is the
 /// derivative of ζ_d along that flow, by a central difference of the resolver over
 /// ±`fd_step` s (O(h²); h = 1e-4 s gives ≈ 1e-8 relative accuracy). Allocation-free.
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct ReferenceGenerator {
     pub resolver: RedundancyResolver,
     pub reference: Reference,

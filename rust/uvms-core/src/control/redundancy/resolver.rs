@@ -10,7 +10,7 @@ use crate::model::Model;
 use nalgebra::{Cholesky, DMatrix, DVector, Matrix3, Matrix6, SymmetricEigen, Vector3};
 
 /// Damped least squares near singularities.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct DlsConfig {
     /// σ₀: below this smallest singular value of J the damping switches on.
     pub threshold: f64,
@@ -33,7 +33,7 @@ impl Default for DlsConfig {
 }
 
 /// Parameters of the redundancy resolution.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
 pub struct ResolverConfig {
     /// κ > 0 (Eq. 24), gradient gain; with the index in m² and rad², κ has units 1/s.
     pub kappa: f64,
@@ -105,7 +105,7 @@ impl ResolverConfig {
 }
 
 /// What one resolution step saw.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq, Default)]
 pub struct ResolveInfo {
     /// J_p of the configuration (the resolver's weights).
     pub index: IndexValue,
@@ -119,7 +119,7 @@ pub struct ResolveInfo {
 }
 
 /// ζ_d = J⁺(ẋ_d + K_t e_t) + (I − J⁺J)(−κ ∇J_p) at one configuration (allocation-free).
-#[derive(Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct RedundancyResolver {
     pub config: ResolverConfig,
     pub index: PerformanceIndex,
