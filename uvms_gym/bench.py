@@ -129,6 +129,10 @@ def soak(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.soak:
         return soak(args)
+    if args.rllib:
+        from uvms_gym.ray import rllib_bench
+
+        return rllib_bench(args)
     sizes = [int(s) for s in args.sizes.split(",")]
     mode_sizes = [int(s) for s in args.mode_sizes.split(",")] if args.mode_sizes else []
     cases: list = [_UVMSCase(n, t) for n in sorted(set(sizes) | set(mode_sizes)) for t in (1, 2)]
@@ -239,4 +243,10 @@ def add_parser(sub) -> None:
         help="instead: a soak run of this many env steps (e.g. 1e7), reporting memory",
     )
     p.add_argument("--soak-mode", default="torque", help="action mode of the soak run")
+    p.add_argument(
+        "--rllib",
+        action="store_true",
+        help="instead: RLlib sampling through the native batch vs single envs (needs ray)",
+    )
+    p.add_argument("--rllib-sizes", default="64,256", help="envs per env runner, --rllib")
     p.set_defaults(func=run)

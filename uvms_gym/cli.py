@@ -126,5 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     train.add_parser(sub)
     train.add_export_parser(sub)
     compare.add_parser(sub)
+    from uvms_gym import ray as uvms_ray  # imports Ray only when a sweep runs
+
+    uvms_ray.add_parser(sub)
     args = parser.parse_args(argv)
     return int(args.func(args))

@@ -210,10 +210,10 @@ def versions() -> dict[str, str]:
     }
 
 
-def canonical_command(args: argparse.Namespace) -> str:
-    """The ``uvms-gym train`` command line that reproduces ``args`` (every option that was
-    given a value), whatever way train() was called."""
-    parts = ["uvms-gym", "train"]
+def canonical_command(args: argparse.Namespace, command: str = "train") -> str:
+    """The ``uvms-gym COMMAND`` line that reproduces ``args`` (every option that was given
+    a value), whatever way the command was called."""
+    parts = ["uvms-gym", command]
     for key, value in vars(args).items():
         if key in ("func", "command") or value is None or value is False:
             continue
