@@ -41,8 +41,14 @@ def test_rllib_ppo_runs_two_iterations_on_the_native_batch(local_ray):
     config = uvms_ray.ppo_config(num_envs=16, action_mode="residual", **SHORT).training(
         train_batch_size_per_learner=512, minibatch_size=128, num_epochs=1
     )
-    # The shipped PPO file's settings are carried over.
+    # The shipped PPO file's settings are carried over, as SB3's PPO has them.
     assert config.lr == pytest.approx(3e-4) and config.lambda_ == pytest.approx(0.95)
+    assert config.use_kl_loss is False and config.vf_loss_coeff == pytest.approx(0.5)
+    assert config.model_config["fcnet_hiddens"] == [256, 256]
+    assert config.env_config["action_mode"] == "residual"
+    torque = uvms_ray.ppo_config(action_mode="torque")
+    assert torque.num_envs_per_env_runner == 128  # the file's n_envs
+    assert torque.env_config["jl_buffer"] == 0.6  # the file's env_kwargs
     algo = config.build_algo()
     try:
         env = algo.env_runner.env
@@ -116,6 +122,8 @@ def test_a_two_trial_sweep_collects_one_report(local_ray, tmp_path):
         "--env-kwargs",
         "episode_seconds=0.5",
     ]
+    with pytest.raises(SystemExit):  # a bad train option fails before any trial
+        cli.main([*argv, "--no-such-option"])
     assert cli.main(argv) == 0
     for seed in (0, 1):
         run = out / "runs" / f"ppo-residual-s{seed}"

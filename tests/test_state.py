@@ -114,6 +114,8 @@ def test_a_pickled_vector_env_continues_bit_identically(mode, how):
     first = rollout(env, acts[25:])
     assert sum(int(s[2].sum() + s[3].sum()) for s in first) > 0  # autoresets in the run
     assert same(rollout(twin, acts[25:]), first)
+    # The shared all-True info mask stays read-only in the copy.
+    assert not twin.unwrapped._all.flags.writeable
     # Unseeded resets draw from the pickled RNG state too.
     assert np.array_equal(env.reset()[0], twin.reset()[0])
 
@@ -200,6 +202,10 @@ def test_state_bytes_are_checked():
     for bad in (data[:-5], data[:40], b"x" * 100):
         with pytest.raises(ValueError, match="state"):
             batch.set_state(_core.BatchState.from_bytes(bad))
+    flipped = bytearray(data)
+    flipped[len(data) // 2] ^= 1
+    with pytest.raises(ValueError, match="state: damaged bytes: their checksum"):
+        batch.set_state(_core.BatchState.from_bytes(bytes(flipped)))
     with pytest.raises(TypeError, match="data: expected bytes"):
         _core.BatchState.from_bytes("text")
     other = gym.make_vec(

@@ -62,7 +62,7 @@ def make_env(config: dict[str, Any]) -> gym.Env | gym.vector.VectorEnv:
 
 
 def ppo_config(
-    num_envs: int = 64,
+    num_envs: int | None = None,
     *,
     env_id: str = "UVMS-v0",
     num_env_runners: int = 0,
@@ -75,17 +75,16 @@ def ppo_config(
 
     Args:
         num_envs: environments per env runner (``num_envs_per_env_runner``): the size of
-            each runner's native batch.
+            each runner's native batch (default: the shipped file's ``n_envs``, else 64).
         num_env_runners: remote env runners (0: the driver's local runner samples).
         num_threads: native threads of each batch, and the CPUs Ray reserves for each
             runner (``num_cpus_per_env_runner``). Results do not depend on it.
         native: False gives RLlib's own route (``sync``: ``num_envs`` single envs in
             Gymnasium's ``SyncVectorEnv``), for comparison.
         hyperparams: start from the shipped PPO file of the action mode
-            (``uvms_gym/hyperparams/ppo-{mode}.yml``: learning rate, gamma, GAE lambda,
-            clip, entropy, epochs, minibatch, gradient clip; train batch = its
-            ``n_steps`` x ``num_envs`` x runners, as SB3 counts it); False keeps RLlib's
-            defaults.
+            (``uvms_gym/hyperparams/ppo-{mode}.yml``, docs/scale-out.md lists what maps and
+            what does not) and its ``env_kwargs`` (under the ones given here); False keeps
+            RLlib's defaults.
         **env_kwargs: task settings, as for ``gym.make(env_id, ...)`` (``action_mode``, ...).
 
     Returns:
@@ -93,16 +92,25 @@ def ppo_config(
         ``.build_algo()``.
     """
     from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+    from ray.tune.registry import register_env
 
+    hp: dict[str, Any] = {}
+    if hyperparams:
+        from uvms_gym.train import hyperparams_file, load_hyperparams, sb3_kwargs
+
+        mode = env_kwargs.get("action_mode", "torque")
+        hp, run = sb3_kwargs(load_hyperparams(hyperparams_file("ppo", mode), env_id))
+        env_kwargs = {**run["env_kwargs"], **env_kwargs}
+        num_envs = run["n_envs"] if num_envs is None else num_envs
+    num_envs = 64 if num_envs is None else num_envs
     if num_envs < 1 or num_threads < 1 or num_env_runners < 0:
         raise ValueError(
             "num_envs, num_threads: expected integers >= 1 and num_env_runners >= 0, got "
             f"{num_envs}, {num_threads}, {num_env_runners}"
         )
-    from ray.tune.registry import register_env
-
-    # A registered creator reaches every env runner through Ray's registry (RLlib takes a
-    # class or a registered name, not a function).
+    # A registered creator reaches every env runner through Ray's registry (RLlib's
+    # Algorithm takes a class or a registered name, not a function).
     register_env(ENV_NAME, make_env)
     env_config = {"env_id": env_id, "num_threads": num_threads, **env_kwargs}
     config = (
@@ -115,19 +123,31 @@ def ppo_config(
             gym_env_vectorize_mode="vector_entry_point" if native else "sync",
         )
     )
-    if hyperparams:
-        from uvms_gym.train import hyperparams_file, load_hyperparams
-
-        mode = env_kwargs.get("action_mode", "torque")
-        hp = load_hyperparams(hyperparams_file("ppo", mode), env_id)
+    if hp:
         training = {PPO_KEYS[k]: v for k, v in hp.items() if k in PPO_KEYS}
-        # SB3's batch: n_steps from every environment, of every runner.
+        # SB3's PPO: no KL term, value loss weighted by vf_coef and not clipped; its batch
+        # is n_steps from every environment of every runner.
+        training.update(
+            use_kl_loss=False,
+            vf_loss_coeff=float(hp.get("vf_coef", 0.5)),
+            vf_clip_param=1e12,
+        )
         runners = max(1, num_env_runners)
         training["train_batch_size_per_learner"] = int(hp["n_steps"]) * num_envs * runners
         training["minibatch_size"] = min(
             training.get("minibatch_size", 128), training["train_batch_size_per_learner"]
         )
+        if not all(isinstance(v, (int, float)) for v in training.values()):
+            raise ValueError(f"hyperparams: schedules do not map onto RLlib ({training})")
         config = config.training(**training)
+        arch = (hp.get("policy_kwargs") or {}).get("net_arch", {})
+        hidden = arch.get("pi", [64, 64]) if isinstance(arch, dict) else arch
+        # SB3's MlpPolicy: tanh layers, separate policy and value networks.
+        config = config.rl_module(
+            model_config=DefaultModelConfig(
+                fcnet_hiddens=list(hidden), fcnet_activation="tanh", vf_share_layers=False
+            )
+        )
     return config
 
 
@@ -249,6 +269,20 @@ def _trial(config: dict[str, Any]) -> None:
         tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(str(run_dir)))
 
 
+def _check_train_args(train_args: list[str]) -> None:
+    """Parse the trials' ``uvms-gym train`` options once here, so that a mistake fails
+    before any trial starts (their own options are set by the sweep)."""
+    from uvms_gym.train import add_parser
+
+    parser = argparse.ArgumentParser(prog="uvms-gym sweep ... --")
+    add_parser(parser.add_subparsers())
+    owned = {"--algo", "--env", "--mode", "--seed", "--run-dir", "--resume"}
+    clash = sorted(owned & set(train_args))
+    if clash:
+        raise SystemExit(f"uvms-gym sweep: {clash} after -- are set by the sweep itself")
+    parser.parse_args(["train", *train_args])
+
+
 def _sweep_command(args: argparse.Namespace) -> str:
     """The ``uvms-gym sweep`` line that reproduces ``args``, its train options after --."""
     import shlex
@@ -275,11 +309,14 @@ def sweep(args: argparse.Namespace) -> int:
     seeds = [int(s) for s in args.seeds.split(",")]
     modes, algos = args.modes.split(","), args.algos.split(",")
     storage = args.storage or str(out / "tune")
+    train_args = [a for a in (args.train_args or []) if a != "--"]
+    _check_train_args(train_args)
     owns = not ray.is_initialized()  # a caller's instance (e.g. tests) is used as it is
     if owns and args.ray == "local":
         ray.init(num_cpus=args.num_cpus, include_dashboard=False)
     elif owns:
         ray.init(address=args.ray)
+    where = ray.get_runtime_context().gcs_address
     started = time.time()
     space = {
         "algo": tune.grid_search(algos),
@@ -287,7 +324,7 @@ def sweep(args: argparse.Namespace) -> int:
         "seed": tune.grid_search(seeds),
         "env": args.env,
         "threads": args.threads,
-        "train_args": [a for a in (args.train_args or []) if a != "--"],
+        "train_args": train_args,
     }
     tuner = tune.Tuner(
         tune.with_resources(_trial, {"cpu": args.threads}),
@@ -296,7 +333,12 @@ def sweep(args: argparse.Namespace) -> int:
             name=args.name, storage_path=storage, verbose=0 if args.no_progress else 1
         ),
     )
-    results = tuner.fit()
+    try:
+        results = tuner.fit()
+    except BaseException:
+        if owns:
+            ray.shutdown()
+        raise
     names, trials = [], []
     for result in results:
         if result.error is not None or result.checkpoint is None:
@@ -320,6 +362,7 @@ def sweep(args: argparse.Namespace) -> int:
         "command": _sweep_command(args),
         "args": {k: v for k, v in vars(args).items() if k != "func"},
         "ray": args.ray,
+        "ray_address": where,
         "wall_clock_seconds": time.time() - started,
         "trials": trials,
     }

@@ -109,8 +109,9 @@ class PicklesWithState:
     travels as bytes). Unpickling makes the env anew in the receiving process and restores
     the state, so the copy continues bit-identically."""
 
-    # Attributes made by ``__init__`` from the arguments (the native batch and its views).
-    _REMADE = ("_batch", "_buf", "_rendering")
+    # Attributes made by ``__init__`` from the arguments: the native batch, its views, and
+    # read-only arrays (pickling would drop their read-only flag).
+    _REMADE = ("_batch", "_buf", "_rendering", "_all")
     _init_args: dict[str, Any]
 
     def __getstate__(self) -> dict[str, Any]:

@@ -83,9 +83,10 @@ struct StateHeader {
     model_toml: String,
     /// The task settings, as their `Debug` text (shortest round-trip floats).
     task: String,
-    /// (num_envs, obs_dim, action_dim) and the action mode.
+    /// (num_envs, obs_dim, action_dim), the action mode and the autoreset mode.
     dims: (usize, usize, usize),
     mode: ActionMode,
+    autoreset: Autoreset,
 }
 
 /// The encoded form of a [`BatchState`] (postcard): the arrays as they are, each
@@ -107,8 +108,47 @@ struct EncodedState {
 
 /// The version of [`EncodedState`]'s layout; bytes of another version are refused.
 const STATE_FORMAT: u32 = 1;
-/// The first bytes of an encoded state.
+/// The first bytes of an encoded state; then the FNV-1a hash of the body (8 bytes, little
+/// endian), then the body.
 const STATE_MAGIC: &[u8; 8] = b"uvmsstat";
+
+/// `value`'s `Debug` text with every floating-point number and every `true`/`false`
+/// replaced by `#`: what must not differ between a controller built for a batch and one
+/// loaded from a state (integers: sizes, indices, counts; the shape of every field).
+fn structure(value: &dyn std::fmt::Debug) -> String {
+    let text = format!("{value:?}");
+    let mut out = String::with_capacity(text.len());
+    let mut token = String::new();
+    let flush = |token: &mut String, out: &mut String| {
+        let is_float = token.parse::<f64>().is_ok() && token.parse::<i128>().is_err();
+        if is_float || token == "true" || token == "false" {
+            out.push('#');
+        } else {
+            out.push_str(token);
+        }
+        token.clear();
+    };
+    for ch in text.chars() {
+        if ch.is_ascii_alphanumeric() || matches!(ch, '.' | '-' | '+' | '_') {
+            token.push(ch);
+        } else {
+            flush(&mut token, &mut out);
+            out.push(ch);
+        }
+    }
+    flush(&mut token, &mut out);
+    out
+}
+
+/// 64-bit FNV-1a of `bytes`: catches damaged state bytes before they are decoded. (Not a
+/// defence against crafted bytes: like any pickle, a state is trusted input.) Written out
+/// because the std hasher's algorithm may change between Rust releases, and a state must
+/// read back in a build of another toolchain.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
 
 impl std::fmt::Debug for BatchState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -143,9 +183,10 @@ impl BatchState {
             meta: a.meta.clone(),
             controllers,
         };
-        let mut out = STATE_MAGIC.to_vec();
         let body = postcard::to_allocvec(&enc)
             .map_err(|e| TaskError::invalid("state", format!("cannot encode: {e}")))?;
+        let mut out = STATE_MAGIC.to_vec();
+        out.extend_from_slice(&fnv1a(&body).to_le_bytes());
         out.extend_from_slice(&body);
         Ok(out)
     }
@@ -256,6 +297,7 @@ impl Batch {
             task: format!("{:?}", self.cfg),
             dims: (self.num_envs(), self.obs_dim, self.action_dim),
             mode: self.cfg.action_mode,
+            autoreset: self.autoreset,
         }
     }
 
@@ -284,6 +326,12 @@ impl Batch {
         if header.dims != here.dims || header.model != here.model || header.mode != here.mode {
             return mismatch("");
         }
+        if header.autoreset != here.autoreset {
+            return mismatch(&format!(
+                ": saved with autoreset {:?}, this batch has {:?}",
+                header.autoreset, here.autoreset
+            ));
+        }
         if header.model_toml != here.model_toml {
             return mismatch(": the models' descriptions differ");
         }
@@ -306,15 +354,30 @@ impl Batch {
     /// each controller one built for this batch with its saved state loaded.
     pub fn state_from_bytes(&self, bytes: &[u8]) -> Result<BatchState, TaskError> {
         let bad = |why: String| TaskError::invalid("state", why);
-        let body = bytes
+        let rest = bytes
             .strip_prefix(STATE_MAGIC.as_slice())
+            .filter(|r| r.len() >= 8)
             .ok_or_else(|| bad("expected bytes of BatchState.to_bytes (no state header)".into()))?;
-        let enc: EncodedState = postcard::from_bytes(body)
-            .map_err(|e| bad(format!("corrupt or of another version ({e})")))?;
-        if enc.format != STATE_FORMAT {
+        let (hash, body) = rest.split_at(8);
+        if hash != fnv1a(body).to_le_bytes() {
             return Err(bad(format!(
-                "encoded in format {}, this build reads format {STATE_FORMAT}",
-                enc.format
+                "damaged bytes: their checksum does not match ({} bytes)",
+                bytes.len()
+            )));
+        }
+        // The format is the first field: read it before the rest.
+        let format = postcard::take_from_bytes::<u32>(body).map(|(f, _)| f);
+        if format != Ok(STATE_FORMAT) {
+            return Err(bad(format!(
+                "encoded in format {format:?}, this build reads format {STATE_FORMAT}"
+            )));
+        }
+        let (enc, rest): (EncodedState, _) =
+            postcard::take_from_bytes(body).map_err(|e| bad(format!("corrupt bytes ({e})")))?;
+        if !rest.is_empty() {
+            return Err(bad(format!(
+                "{} bytes left over after the state",
+                rest.len()
             )));
         }
         self.check_header(&enc.header)?;
@@ -357,6 +420,11 @@ impl Batch {
                 (Some(b), Some(t)) => {
                     let mut c = t.boxed_clone();
                     c.load(b).map_err(|e| bad(format!("a controller: {e}")))?;
+                    // Its sizes, indices and settings must be those of the controller this
+                    // batch builds: only its numbers and flags may differ.
+                    if structure(&*c) != structure(&**t) {
+                        return Err(bad("a controller of another structure".into()));
+                    }
                     Ok(Some(c))
                 }
                 _ => Err(bad("controllers do not match the action mode".into())),
@@ -617,5 +685,133 @@ impl Batch {
                 .expect("buffers sized for this batch");
         }
         t0.elapsed().as_secs_f64()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn structure_masks_floats_and_flags_only() {
+        #[derive(Debug)]
+        #[allow(dead_code)]
+        struct S {
+            x: f64,
+            on: bool,
+            rows: [usize; 3],
+            v: Vec<f64>,
+        }
+        let a = S {
+            x: 1.5,
+            on: true,
+            rows: [0, 1, 2],
+            v: vec![1.0, f64::NAN],
+        };
+        let floats = S {
+            x: -2e-7,
+            on: false,
+            rows: [0, 1, 2],
+            v: vec![f64::INFINITY, 3.0],
+        };
+        assert_eq!(structure(&a), structure(&floats));
+        let index = S {
+            rows: [0, 1, 99],
+            ..floats
+        };
+        assert_ne!(structure(&a), structure(&index));
+        let len = S {
+            v: vec![1.0],
+            rows: [0, 1, 2],
+            ..index
+        };
+        assert_ne!(structure(&a), structure(&len));
+    }
+
+    /// Bytes changed one at a time (with the checksum made to fit, as a crafted state
+    /// would) are refused or decode to a state that steps without a panic: the structure
+    /// check refuses changed sizes and indices.
+    #[test]
+    fn changed_state_bytes_never_panic() {
+        let cfg = TaskConfig {
+            action_mode: ActionMode::Residual,
+            ..TaskConfig::default()
+        };
+        let model = Model::preset("paper-planar").unwrap();
+        let mut b = Batch::new(model, cfg, 2, 1, Autoreset::NextStep).unwrap();
+        let (od, na) = (b.obs_dim(), b.action_dim());
+        let (mut obs, mut info) = (vec![0.0; 2 * od], vec![0.0; 2 * NINFO]);
+        b.reset(&[Some(1), Some(2)], None, &mut obs, &mut info)
+            .unwrap();
+        let bytes = b.state().to_bytes().unwrap();
+        let body_at = STATE_MAGIC.len() + 8;
+        let mut rng = Pcg64Mcg::seed_from_u64(5);
+        let (mut accepted, mut refused) = (0, 0);
+        for _ in 0..1500 {
+            let mut m = bytes.clone();
+            let k =
+                body_at + (rand::RngExt::random::<u64>(&mut rng) as usize) % (m.len() - body_at);
+            m[k] = rand::RngExt::random::<u8>(&mut rng);
+            let hash = fnv1a(&m[body_at..]).to_le_bytes();
+            m[STATE_MAGIC.len()..body_at].copy_from_slice(&hash);
+            let Ok(state) = b.state_from_bytes(&m) else {
+                refused += 1;
+                continue;
+            };
+            accepted += 1;
+            let mut c = Batch::new(
+                Model::preset("paper-planar").unwrap(),
+                b.config().clone(),
+                2,
+                1,
+                Autoreset::NextStep,
+            )
+            .unwrap();
+            c.set_state(&state).unwrap();
+            let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                let acts = vec![0.0f32; 2 * na];
+                let (mut o, mut r, mut te, mut tr) = (
+                    vec![0.0; 2 * od],
+                    vec![0.0; 2],
+                    vec![false; 2],
+                    vec![false; 2],
+                );
+                let (mut i, mut fo, mut fi, mut e) = (
+                    vec![0.0; 2 * NINFO],
+                    vec![0.0; 2 * od],
+                    vec![0.0; 2 * NINFO],
+                    vec![false; 2],
+                );
+                for _ in 0..3 {
+                    let out = StepBuffers {
+                        obs: &mut o,
+                        reward: &mut r,
+                        terminated: &mut te,
+                        truncated: &mut tr,
+                        info: &mut i,
+                        final_obs: &mut fo,
+                        final_info: &mut fi,
+                        ended: &mut e,
+                    };
+                    let _ = c.step(&acts, out);
+                }
+            }));
+            if let Err(p) = run {
+                let msg = p
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_default();
+                // A changed reference attitude can break the planar backend's pure-pitch
+                // invariant, which only a debug build asserts (release builds go on with
+                // its pitch part). Any other panic is a failure.
+                let debug_only = cfg!(debug_assertions) && msg.contains("pure-pitch attitude");
+                assert!(debug_only, "byte {k} changed: the step panicked: {msg}");
+            }
+        }
+        assert!(
+            accepted > 100 && refused > 100,
+            "{accepted} accepted, {refused} refused"
+        );
     }
 }

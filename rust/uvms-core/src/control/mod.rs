@@ -124,7 +124,11 @@ pub(crate) fn load_bytes<T: serde::de::DeserializeOwned>(
     value: &mut T,
     bytes: &[u8],
 ) -> Result<(), String> {
-    *value = postcard::from_bytes(bytes).map_err(|e| e.to_string())?;
+    let (decoded, rest) = postcard::take_from_bytes(bytes).map_err(|e| e.to_string())?;
+    if !rest.is_empty() {
+        return Err(format!("{} bytes left over after the state", rest.len()));
+    }
+    *value = decoded;
     Ok(())
 }
 

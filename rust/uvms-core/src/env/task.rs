@@ -486,7 +486,7 @@ pub(crate) fn draw_episode(
 
 /// What a batched step does with an environment whose episode ended (Gymnasium's
 /// `AutoresetMode`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Autoreset {
     /// The step after the end resets it (the action is ignored, reward 0).
     NextStep,
