@@ -200,7 +200,8 @@ fn an_encoded_state_continues_bit_identically_in_a_new_batch() {
             let model = Model::preset(name).unwrap();
             Batch::new(model, cfg.clone(), n, threads, Autoreset::SameStep).unwrap()
         };
-        let mut a = make(2);
+        // Another thread count for the decoding batch, where the build has threads.
+        let mut a = make(if cfg!(feature = "parallel") { 2 } else { 1 });
         let mut bufs = Bufs::new(&a);
         let seeds: Vec<Option<u64>> = (0..n).map(|i| Some(7 + i as u64)).collect();
         a.reset(&seeds, None, &mut bufs.obs, &mut bufs.info)
