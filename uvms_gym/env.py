@@ -117,4 +117,7 @@ class UVMSEnv(PicklesWithState, gym.Env):
         return None if frames is None else frames[0]
 
     def close(self):
-        self._rendering.close()
+        # An env whose __init__ raised (bad arguments) has no rendering to close.
+        rendering = getattr(self, "_rendering", None)
+        if rendering is not None:
+            rendering.close()

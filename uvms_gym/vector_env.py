@@ -345,4 +345,7 @@ class UVMSVectorEnv(PicklesWithState, VectorEnv):
         )
 
     def close_extras(self, **kwargs: Any):
-        self._rendering.close()
+        # An env whose __init__ raised (bad arguments) has no rendering to close.
+        rendering = getattr(self, "_rendering", None)
+        if rendering is not None:
+            rendering.close()
