@@ -2,11 +2,13 @@
 
 Environment steps per second of ``UVMS-v0`` through the Python API for N = 1, 64, 1024,
 4096 with 1 and 2 threads, the same batch stepped from Rust alone (no Python per step),
-and Gymnasium's MuJoCo ``Reacher-v5`` and ``Hopper-v5`` (``gym.make_vec``, sync) in the
-same run on the same machine. Reported as ratios, since absolute numbers depend on the
-machine and its load. Zero actions everywhere; default task settings. Each figure is the
-best of ``--repeat`` rounds, each round measuring every case once (load from elsewhere on
-a shared machine only ever slows a window down, and a burst of it cannot favour one case).
+Gymnasium's MuJoCo ``Reacher-v5`` and ``Hopper-v5`` (``gym.make_vec``, sync) and, when
+``envpool`` is installed (benchmark only: ``pip install envpool``), EnvPool's C++ batched
+``Reacher-v5`` and ``Hopper-v5`` at N = 1024, in the same run on the same machine.
+Reported as ratios, since absolute numbers depend on the machine and its load. Zero
+actions everywhere; default task settings. Each figure is the best of ``--repeat`` rounds,
+each round measuring every case once (load from elsewhere on a shared machine only ever
+slows a window down, and a burst of it cannot favour one case).
 """
 
 from __future__ import annotations
@@ -65,6 +67,27 @@ class _MujocoCase:
         self.env = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync")
         self.env.reset(seed=0)
         self.action = np.zeros((n, *self.env.single_action_space.shape), np.float32)
+
+    def measure(self, seconds: float) -> tuple[float, float]:
+        rate = _rate(lambda: self.env.step(self.action), self.n, seconds)
+        return rate, rate
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class _EnvPoolCase:
+    """EnvPool's C++ batched env (``envpool.make_gymnasium``), N envs on ``threads``
+    threads: the strongest CPU vector-env anchor (a benchmark-only dependency)."""
+
+    def __init__(self, env_id: str, n: int, threads: int):
+        import envpool
+
+        self.key = (f"EnvPool {env_id}", n, threads, "")
+        self.n = n
+        self.env = envpool.make_gymnasium(env_id, num_envs=n, batch_size=n, num_threads=threads)
+        self.env.reset()
+        self.action = np.zeros((n, *self.env.action_space.shape), np.float32)
 
     def measure(self, seconds: float) -> tuple[float, float]:
         rate = _rate(lambda: self.env.step(self.action), self.n, seconds)
@@ -150,12 +173,19 @@ def run(args: argparse.Namespace) -> int:
             except Exception as exc:  # noqa: BLE001 - report and go on
                 print(f"{env_id}: not available ({exc})")
                 break
+    for env_id in ("Reacher-v5", "Hopper-v5"):
+        try:
+            cases += [_EnvPoolCase(env_id, 1024, t) for t in (1, 2)]
+        except Exception as exc:  # noqa: BLE001 - envpool is optional: report and go on
+            print(f"EnvPool {env_id}: not available ({exc}); pip install envpool")
+            break
     best = measure_all(cases, args.seconds, args.repeat)
     for c in cases:
         c.close()
     rows = []
     modes: dict = {}
     baselines = {}
+    envpool: dict = {}
     for (name, n, threads, mode), (python, rust) in best.items():
         if name.startswith("UVMS"):
             modes[(name, n, threads, mode)] = (python, rust)
@@ -163,6 +193,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"{label}: {python:10.0f} steps/s (Rust alone {rust:10.0f})")
             if name == "UVMS-v0" and mode == "torque" and n in sizes:
                 rows.append((n, threads, python, rust))
+        elif name.startswith("EnvPool"):
+            envpool[(name, n, threads)] = python
+            print(f"{name} N={n:5d} threads={threads}: {python:10.0f} steps/s")
         else:
             baselines[(name, n)] = python
             print(f"{name} N={n:3d} (sync): {python:10.0f} steps/s")
@@ -188,6 +221,19 @@ def run(args: argparse.Namespace) -> int:
     lines += ["", "| baseline (gym.make_vec, sync) | N | steps/s |", "|---|---:|---:|"]
     for (env_id, n), v in baselines.items():
         lines.append(f"| {env_id} | {n} | {v:,.0f} |")
+    if envpool:
+        lines += [
+            "",
+            "EnvPool (C++ batched, `envpool.make_gymnasium`, N = 1024), and `UVMS-v0` "
+            "(torque mode, Python API) at the same N and threads as a multiple of it:",
+            "",
+            "| EnvPool env | threads | steps/s | UVMS-v0 x it |",
+            "|---|---:|---:|---:|",
+        ]
+        uvms = {(n, t): p for n, t, p, _ in rows}
+        for (name, n, t), v in envpool.items():
+            x = f"{uvms[(n, t)] / v:.1f}" if (n, t) in uvms else "n/a"
+            lines.append(f"| {name[len('EnvPool ') :]} | {t} | {v:,.0f} | {x} |")
     by = {(n, t): (p, r) for n, t, p, r in rows}
     lines += ["", "Thread scaling (Python API, 2 threads / 1 thread):", ""]
     for n in sizes:
