@@ -76,7 +76,7 @@ class _MujocoCase:
         self.env.close()
 
 
-class _EnvPoolCase:
+class _EnvPoolCase(_MujocoCase):
     """EnvPool's C++ batched env (``envpool.make_gymnasium``), N envs on ``threads``
     threads: the strongest CPU vector-env anchor (a benchmark-only dependency)."""
 
@@ -88,13 +88,6 @@ class _EnvPoolCase:
         self.env = envpool.make_gymnasium(env_id, num_envs=n, batch_size=n, num_threads=threads)
         self.env.reset()
         self.action = np.zeros((n, *self.env.action_space.shape), np.float32)
-
-    def measure(self, seconds: float) -> tuple[float, float]:
-        rate = _rate(lambda: self.env.step(self.action), self.n, seconds)
-        return rate, rate
-
-    def close(self) -> None:
-        self.env.close()
 
 
 def measure_all(cases: list, seconds: float, repeat: int) -> dict:

@@ -254,9 +254,7 @@ def _trial(config: dict[str, Any]) -> None:
             "--no-progress",
             *config["train_args"],
         ]
-        parser = argparse.ArgumentParser()
-        add_parser(parser.add_subparsers())
-        train(parser.parse_args(argv))
+        train(_parse(add_parser, argv))
         for sub in _KEEP_OUT:
             shutil.rmtree(run_dir / sub, ignore_errors=True)
         meta = json.loads((run_dir / "meta.json").read_text())
@@ -269,18 +267,23 @@ def _trial(config: dict[str, Any]) -> None:
         tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(str(run_dir)))
 
 
+def _parse(add_parser: Any, argv: list[str], prog: str | None = None) -> argparse.Namespace:
+    """``argv`` parsed by one ``uvms-gym`` subcommand's parser (``add_parser``)."""
+    parser = argparse.ArgumentParser(prog=prog)
+    add_parser(parser.add_subparsers())
+    return parser.parse_args(argv)
+
+
 def _check_train_args(train_args: list[str]) -> None:
     """Parse the trials' ``uvms-gym train`` options once here, so that a mistake fails
     before any trial starts (their own options are set by the sweep)."""
     from uvms_gym.train import add_parser
 
-    parser = argparse.ArgumentParser(prog="uvms-gym sweep ... --")
-    add_parser(parser.add_subparsers())
     owned = {"--algo", "--env", "--mode", "--seed", "--run-dir", "--resume"}
     clash = sorted(owned & set(train_args))
     if clash:
         raise SystemExit(f"uvms-gym sweep: {clash} after -- are set by the sweep itself")
-    parser.parse_args(["train", *train_args])
+    _parse(add_parser, ["train", *train_args], prog="uvms-gym sweep ... --")
 
 
 def _sweep_command(args: argparse.Namespace) -> str:
@@ -371,8 +374,6 @@ def sweep(args: argparse.Namespace) -> int:
     if not names:
         print("sweep: no trial finished")
         return 1
-    parser = argparse.ArgumentParser()
-    compare.add_parser(parser.add_subparsers())
     policies = [p for p in args.baselines.split(",") if p] + sorted(names)
     cargv = [
         "compare",
@@ -389,7 +390,7 @@ def sweep(args: argparse.Namespace) -> int:
     ]
     if args.no_progress:
         cargv.append("--no-progress")
-    compare.compare(parser.parse_args(cargv))
+    compare.compare(_parse(compare.add_parser, cargv))
     return 0 if len(names) == expected else 1
 
 
