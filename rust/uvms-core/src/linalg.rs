@@ -104,6 +104,95 @@ impl<const M: usize> Ldlt<M> {
     }
 }
 
+/// A symmetric positive definite M x M matrix prepared for solves: by its adjugate when
+/// M = 3, else by [`Ldlt`]. The 3 x 3 form has one division and no chain of dependent
+/// pivots (LDLᵀ has three, each waiting on the last), which is what the controller's
+/// 3-row resolutions and 3 x 3 blocks wait on; it equals LDLᵀ to rounding for the
+/// well-conditioned matrices they factor (tested below).
+#[derive(Clone, Copy, Debug)]
+pub enum SpdFactor<const M: usize> {
+    Ldlt(Ldlt<M>),
+    /// The adjugate of A (M = 3) and 1 / det A.
+    Adjugate {
+        adj: SMatrix<f64, M, M>,
+        inv_det: f64,
+    },
+}
+
+impl<const M: usize> SpdFactor<M> {
+    /// The factorisation of the symmetric `a`; `None` unless `a` is positive definite
+    /// (NaN included). For M = 3 by Sylvester's criterion: the leading principal minors
+    /// a₀₀, a₀₀a₁₁ − a₀₁² and det A positive (LDLᵀ's pivots are their ratios).
+    #[inline]
+    pub fn new(a: &SMatrix<f64, M, M>) -> Option<Self> {
+        if M != 3 {
+            return Ldlt::new(a).map(Self::Ldlt);
+        }
+        let (a00, a01, a02) = (a[(0, 0)], a[(1, 0)], a[(2, 0)]);
+        let (a11, a12, a22) = (a[(1, 1)], a[(2, 1)], a[(2, 2)]);
+        let c00 = a11 * a22 - a12 * a12;
+        let c01 = a02 * a12 - a01 * a22;
+        let c02 = a01 * a12 - a02 * a11;
+        let c11 = a00 * a22 - a02 * a02;
+        let c12 = a01 * a02 - a00 * a12;
+        let c22 = a00 * a11 - a01 * a01;
+        let det = a00 * c00 + a01 * c01 + a02 * c02;
+        // Written so that NaN fails.
+        if !(a00 > 0.0 && c22 > 0.0 && det > 0.0) {
+            return None;
+        }
+        let mut adj = SMatrix::<f64, M, M>::zeros();
+        for (i, j, v) in [
+            (0, 0, c00),
+            (0, 1, c01),
+            (0, 2, c02),
+            (1, 1, c11),
+            (1, 2, c12),
+            (2, 2, c22),
+        ] {
+            adj[(i, j)] = v;
+            adj[(j, i)] = v;
+        }
+        Some(Self::Adjugate {
+            adj,
+            inv_det: 1.0 / det,
+        })
+    }
+
+    /// Whether the symmetric `a` is positive definite.
+    #[inline]
+    pub fn is_positive_definite(a: &SMatrix<f64, M, M>) -> bool {
+        Self::new(a).is_some()
+    }
+
+    /// trace(A⁻¹) (see [`Ldlt::inverse_trace`]).
+    #[inline]
+    pub fn inverse_trace(&self) -> f64 {
+        match self {
+            Self::Ldlt(f) => f.inverse_trace(),
+            Self::Adjugate { adj, inv_det } => adj.trace() * inv_det,
+        }
+    }
+
+    /// Solve A X = B in place (B: M x K).
+    #[inline]
+    pub fn solve_mut<const K: usize>(&self, b: &mut SMatrix<f64, M, K>) {
+        match self {
+            Self::Ldlt(f) => f.solve_mut(b),
+            Self::Adjugate { adj, inv_det } => *b = (adj * *b) * *inv_det,
+        }
+    }
+
+    /// A⁻¹.
+    #[inline]
+    pub fn inverse(&self) -> SMatrix<f64, M, M> {
+        match self {
+            Self::Ldlt(f) => f.inverse(),
+            Self::Adjugate { adj, inv_det } => adj * *inv_det,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -136,5 +225,69 @@ mod tests {
         assert!((f.inverse_trace() - reference.trace()).abs() < 1e-12 * reference.trace());
         let lambda_min = a.symmetric_eigenvalues().min();
         assert!(f.inverse_trace() >= 1.0 / lambda_min);
+    }
+
+    #[test]
+    fn the_3x3_adjugate_form_equals_ldlt_to_rounding_and_agrees_on_definiteness() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..2000 {
+            // J Jᵀ of a 3 x 6 J, the resolver's matrix, with condition numbers up to ~1e4.
+            let j = SMatrix::<f64, 3, 6>::from_fn(|_, _| next());
+            let mut a: Matrix3<f64> = j * j.transpose();
+            if case % 2 == 1 {
+                a[(2, 2)] += 1e-4;
+                let u = a.symmetric_eigen();
+                let l = u.eigenvalues.map(|e| e.max(1e-4 * u.eigenvalues.max()));
+                a = u.eigenvectors * Matrix3::from_diagonal(&l) * u.eigenvectors.transpose();
+                a = (a + a.transpose()) * 0.5;
+            }
+            let (fast, slow) = (SpdFactor::new(&a).unwrap(), Ldlt::new(&a).unwrap());
+            let cond = {
+                let e = a.symmetric_eigenvalues();
+                e.max() / e.min()
+            };
+            let tol = 8.0 * f64::EPSILON * cond;
+            let (fi, si) = (fast.inverse(), slow.inverse());
+            assert!((fi - si).norm() <= tol * si.norm(), "case {case}: inverse");
+            let (ft, st) = (fast.inverse_trace(), slow.inverse_trace());
+            assert!((ft - st).abs() <= tol * st, "case {case}: inverse trace");
+            let mut x = SMatrix::<f64, 3, 2>::from_fn(|_, _| next());
+            let mut y = x;
+            fast.solve_mut(&mut x);
+            slow.solve_mut(&mut y);
+            assert!((x - y).norm() <= tol * y.norm(), "case {case}: solve");
+            // Definiteness of A − t I for t on both sides of λ_min, away from it by more
+            // than rounding: both forms agree.
+            let lmin = a.symmetric_eigenvalues().min();
+            for t in [0.5, 0.999, 1.001, 2.0] {
+                let shifted = a - Matrix3::identity() * (t * lmin);
+                assert_eq!(
+                    SpdFactor::is_positive_definite(&shifted),
+                    Ldlt::is_positive_definite(&shifted),
+                    "case {case}: shift {t}"
+                );
+                assert_eq!(SpdFactor::is_positive_definite(&shifted), t < 1.0);
+            }
+        }
+        let indefinite = Matrix3::new(1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        let singular = Matrix3::new(1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        let negative = Matrix3::new(-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0);
+        for bad in [
+            indefinite,
+            singular,
+            negative,
+            Matrix3::identity() * f64::NAN,
+        ] {
+            assert!(!SpdFactor::is_positive_definite(&bad));
+        }
+        // Other sizes are LDLᵀ itself.
+        let a = Matrix6::<f64>::identity() * 2.0;
+        assert!(matches!(SpdFactor::new(&a), Some(SpdFactor::Ldlt(_))));
     }
 }

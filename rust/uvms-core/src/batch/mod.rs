@@ -107,7 +107,8 @@ struct EncodedState {
 }
 
 /// The version of [`EncodedState`]'s layout; bytes of another version are refused.
-const STATE_FORMAT: u32 = 1;
+/// 2: the fixed-size loop's task kinematics carry whether they need the attitude terms.
+const STATE_FORMAT: u32 = 2;
 /// The first bytes of an encoded state; then the FNV-1a hash of the body (8 bytes, little
 /// endian), then the body.
 const STATE_MAGIC: &[u8; 8] = b"uvmsstat";

@@ -25,7 +25,7 @@ use crate::control::trajectory::{TipTarget, TipTrajectory};
 use crate::control::{ClosedLoop, ControlError, Controller, LoopConfig};
 use crate::energy::EnergyMeter;
 use crate::integrate::{State, Stepper};
-use crate::linalg::Ldlt;
+use crate::linalg::SpdFactor;
 use crate::model::Model;
 use nalgebra::{
     Matrix3, Matrix6, Quaternion, SMatrix, SVector, SymmetricEigen, UnitQuaternion, Vector3,
@@ -42,6 +42,10 @@ pub struct TaskKinematics<const N: usize> {
     /// d = r_CG − r_CB of the whole system (earth frame, m) and J_CG − J_CB (3 x N).
     pub d: Vector3<f64>,
     pub jd: SMatrix<f64, 3, N>,
+    /// Whether the backend must fill `roll`, `pitch` and `euler_rate` (set by the
+    /// resolver: only the roll-pitch term J_p3 uses them; when its weights are zero they
+    /// stay 0, 0 and the identity, which gives the same J_p3 = 0 and gradient).
+    pub attitude: bool,
     /// Vehicle roll and pitch (ZYX Euler, rad) and the Euler-rate map T(roll, pitch)
     /// ([`crate::control::redundancy::euler_rate_matrix`]).
     pub roll: f64,
@@ -56,6 +60,7 @@ impl<const N: usize> Default for TaskKinematics<N> {
             jac: SMatrix::zeros(),
             d: Vector3::zeros(),
             jd: SMatrix::zeros(),
+            attitude: true,
             roll: 0.0,
             pitch: 0.0,
             euler_rate: Matrix3::identity(),
@@ -342,7 +347,10 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             tau_applied: vec![0.0; N],
             qdot0: vec![0.0; J],
             index: IndexValue::default(),
-            kin: TaskKinematics::default(),
+            kin: TaskKinematics {
+                attitude: w.w3 != [0.0; 2],
+                ..TaskKinematics::default()
+            },
         })
     }
 
@@ -413,10 +421,12 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         // general code's test); trace((J Jᵀ)⁻¹) < 1/σ₀² proves it from the factorisation
         // that the solve needs anyway, and the test itself runs only when that fails.
         let t2 = r.threshold * r.threshold;
-        let mut factor = Ldlt::new(&jjt);
+        let mut factor = SpdFactor::new(&jjt);
         let undamped = match &factor {
             Some(f) if f.inverse_trace() * t2 < 1.0 => true,
-            Some(_) => Ldlt::is_positive_definite(&(jjt - SMatrix::<f64, M, M>::identity() * t2)),
+            Some(_) => {
+                SpdFactor::is_positive_definite(&(jjt - SMatrix::<f64, M, M>::identity() * t2))
+            }
             None => false,
         };
         if !undamped {
@@ -434,7 +444,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
                 for a in 0..M {
                     jjt[(a, a)] += damping;
                 }
-                factor = Ldlt::new(&jjt);
+                factor = SpdFactor::new(&jjt);
             }
         }
         let ch = factor.ok_or(ControlError::Singular)?;
@@ -487,17 +497,30 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         }
     }
 
-    /// x ⊕ h ζ along the exact flow of constant ζ for the attitude (as
-    /// `ReferenceGenerator::flow`).
-    fn flow(&self, x: &Cfg<J>, zeta: &SVector<f64, N>, h: f64) -> Cfg<J> {
+    /// x ⊕ h ζ and x ⊕ (−h) ζ along the exact flow of constant ζ for the attitude (as
+    /// `ReferenceGenerator::flow` at h and −h). The two share the body-to-earth velocity
+    /// and the rotation (exp(−a) is the conjugate of exp(a), bit for bit), so this equals
+    /// two separate flows exactly.
+    fn flow_pair(&self, x: &Cfg<J>, zeta: &SVector<f64, N>, h: f64) -> (Cfg<J>, Cfg<J>) {
         let (v, w) = self.resolver.split(zeta);
-        let mut q = x.q;
-        q.axpy(h, &zeta.fixed_rows::<J>(NF), 1.0);
-        Cfg {
-            pos: x.pos + x.att * v * h,
-            att: x.att * UnitQuaternion::from_scaled_axis(w * h),
-            q,
-        }
+        let qdot = zeta.fixed_rows::<J>(NF);
+        let (mut qp, mut qm) = (x.q, x.q);
+        qp.axpy(h, &qdot, 1.0);
+        qm.axpy(-h, &qdot, 1.0);
+        let dp = x.att * v * h;
+        let turn = UnitQuaternion::from_scaled_axis(w * h);
+        (
+            Cfg {
+                pos: x.pos + dp,
+                att: x.att * turn,
+                q: qp,
+            },
+            Cfg {
+                pos: x.pos - dp,
+                att: x.att * turn.conjugate(),
+                q: qm,
+            },
+        )
     }
 
     /// Advance the reference by `dt` along ζ_d (RK4), then ζ_d and ζ̇_d at the new time.
@@ -550,9 +573,8 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
     fn finish(&mut self, model: &Model, trajectory: &TipTrajectory) -> Result<(), ControlError> {
         let (t, h, x) = (self.t, self.fd_step, self.x);
         let (z, index) = self.resolve(model, trajectory, &x, t)?;
-        let xp = self.flow(&x, &z, h);
+        let (xp, xm) = self.flow_pair(&x, &z, h);
         let (zp, _) = self.resolve(model, trajectory, &xp, t + h)?;
-        let xm = self.flow(&x, &z, -h);
         let (zm, _) = self.resolve(model, trajectory, &xm, t - h)?;
         self.zeta_d = z;
         self.zeta_d_dot = (zp - zm) / (2.0 * h);
@@ -612,25 +634,40 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             dy,
         );
         let not_pd = || ControlError::Dynamics(crate::DynamicsError::NotPositiveDefinite);
-        let minv = Ldlt::new(&dy.mass).ok_or_else(not_pd)?.inverse();
-        // K1 = Γ^½ blockdiag(A_v, A_q) Γ^½, A_b = ((M̂⁻¹)_bb)⁻¹.
-        let mut k1 = SMatrix::<f64, N, N>::zeros();
-        if NF > 0 {
-            let sub: SMatrix<f64, NF, NF> = minv.fixed_view::<NF, NF>(0, 0).into_owned();
-            let inv = Ldlt::new(&sub).ok_or_else(not_pd)?.inverse();
-            k1.fixed_view_mut::<NF, NF>(0, 0).copy_from(&inv);
-        }
-        if J > 0 {
-            let sub: SMatrix<f64, J, J> = minv.fixed_view::<J, J>(NF, NF).into_owned();
-            let inv = Ldlt::new(&sub).ok_or_else(not_pd)?.inverse();
-            k1.fixed_view_mut::<J, J>(NF, NF).copy_from(&inv);
-        }
-        for a in 0..N {
-            for c in 0..N {
-                k1[(a, c)] *= smc.sqrt_rate[a] * smc.sqrt_rate[c];
-            }
-        }
-        let k1s = k1 * s;
+        // K1 = Γ^½ blockdiag(A_v, A_q) Γ^½ with A_b = ((M̂⁻¹)_bb)⁻¹, and m_k = 1/(M̂⁻¹)_kk.
+        // With M̂ = [A B; Bᵀ C] (vehicle, joints), (M̂⁻¹)_vv = S_A⁻¹ and (M̂⁻¹)_qq = S_C⁻¹
+        // for the Schur complements S_A = A − B C⁻¹ Bᵀ and S_C = C − Bᵀ A⁻¹ B, so A_v = S_A
+        // and A_q = S_C: two half-size inverses (independent of each other) instead of
+        // inverting M̂ and then its blocks. M̂ is positive definite iff A and S_C are.
+        let (a_v, a_q, minv_diag) = {
+            let m = &dy.mass;
+            let a: SMatrix<f64, NF, NF> = m.fixed_view::<NF, NF>(0, 0).into_owned();
+            let b: SMatrix<f64, NF, J> = m.fixed_view::<NF, J>(0, NF).into_owned();
+            let c: SMatrix<f64, J, J> = m.fixed_view::<J, J>(NF, NF).into_owned();
+            let a_inv = SpdFactor::new(&a).ok_or_else(not_pd)?.inverse();
+            let c_inv = SpdFactor::new(&c).ok_or_else(not_pd)?.inverse();
+            let s_a = a - b * c_inv * b.transpose();
+            let s_c = c - b.transpose() * a_inv * b;
+            let s_a_inv = SpdFactor::new(&s_a).ok_or_else(not_pd)?.inverse();
+            let s_c_inv = SpdFactor::new(&s_c).ok_or_else(not_pd)?.inverse();
+            let diag = SVector::<f64, N>::from_fn(|k, _| {
+                if k < NF {
+                    s_a_inv[(k, k)]
+                } else {
+                    s_c_inv[(k - NF, k - NF)]
+                }
+            });
+            (s_a, s_c, diag)
+        };
+        let u = smc.sqrt_rate.component_mul(&s);
+        let k1s = SVector::<f64, N>::from_fn(|k, _| {
+            let v = if k < NF {
+                (a_v.row(k) * u.fixed_rows::<NF>(0))[0]
+            } else {
+                (a_q.row(k - NF) * u.fixed_rows::<J>(NF))[0]
+            };
+            smc.sqrt_rate[k] * v
+        });
         for k in 0..N {
             let bound = if smc.componentwise {
                 smc.mass_bound * (dy.unit_mass[k] + dy.unit_coriolis[k]).abs()
@@ -639,7 +676,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
                 0.0
             };
             let k2 = smc.k2[k] + smc.margin * bound;
-            let layer_gain = smc.layer_rate[k] / minv[(k, k)];
+            let layer_gain = smc.layer_rate[k] / minv_diag[k];
             let phi = (k2 / layer_gain).max(smc.phi_min[k]);
             self.tau_command[k] = dy.tau[k] + k1s[k] + k2 * (s[k] / phi).clamp(-1.0, 1.0);
         }

@@ -150,9 +150,22 @@ impl Planar {
 
 /// The rotation angle about y of a rotation about y from its (cos, sin) = (R₀₀, R₀₂), as
 /// the rotation vector of [`rotation_vector`] gives it (in (−π, π]).
+///
+/// Small angles (|s| ≤ c/16, i.e. |angle| < 3.6°, which the controller's tracking errors
+/// almost always are) take the odd series of atan(s/c) to x¹³ (the next term is below
+/// 2⁻⁵⁹ of the result), equal to `atan2` to rounding and several times cheaper.
 #[inline]
 fn angle(c: f64, s: f64) -> f64 {
-    s.atan2(c)
+    if c > 0.0 && s.abs() <= 0.0625 * c {
+        let x = s / c;
+        let x2 = x * x;
+        x * (1.0
+            - x2 * (1.0 / 3.0
+                - x2 * (1.0 / 5.0
+                    - x2 * (1.0 / 7.0 - x2 * (1.0 / 9.0 - x2 * (1.0 / 11.0 - x2 * (1.0 / 13.0)))))))
+    } else {
+        s.atan2(c)
+    }
 }
 
 impl<const N: usize> Backend<N> for Planar {
@@ -237,6 +250,9 @@ impl<const N: usize> Backend<N> for Planar {
             out.jd[(2, col)] = -a * (sx - w.px * sw);
         }
         out.d = d;
+        if !out.attitude {
+            return;
+        }
         // Roll and pitch as `redundancy::roll_pitch` gives them for a rotation about y by θ:
         // roll 0 (π past ±90°, with the ZYX pitch then π − θ), and the Euler-rate map at
         // them from the matrix entries (sin roll = 0, cos roll = ±1, cos pitch = |R₂₂|).
@@ -327,5 +343,31 @@ impl<const N: usize> Backend<N> for Planar {
         );
         planar::crba(model, &mut self.data);
         out.mass.copy_from(&self.data.mass);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::angle;
+
+    #[test]
+    fn the_small_angle_series_equals_atan2_to_rounding() {
+        // Angles across the series' range and past it, as unit (cos, sin) pairs and scaled.
+        for k in -2000..=2000 {
+            let a = k as f64 * 1e-4 * std::f64::consts::PI;
+            for scale in [1.0, 1.0 + 1e-15, 0.75] {
+                let (s, c) = a.sin_cos();
+                let (s, c) = (s * scale, c * scale);
+                let (ours, libm) = (angle(c, s), s.atan2(c));
+                assert!(
+                    (ours - libm).abs() <= 2.0 * f64::EPSILON * libm.abs(),
+                    "angle {a}: {ours} vs {libm}"
+                );
+            }
+        }
+        assert_eq!(angle(1.0, 0.0), 0.0);
+        assert_eq!(angle(1.0, -0.0).to_bits(), (-0.0f64).atan2(1.0).to_bits());
+        assert_eq!(angle(-1.0, 0.0), std::f64::consts::PI);
+        assert!(angle(f64::NAN, 0.1).is_nan() && angle(1.0, f64::NAN).is_nan());
     }
 }

@@ -122,8 +122,10 @@ impl<const N: usize> Backend<N> for Spatial {
             out.jd.fixed_view_mut::<3, 1>(0, col).copy_from(&(cg - cb));
         }
         out.d = r_cg - r_cb;
-        (out.roll, out.pitch) = roll_pitch(&base.rot);
-        out.euler_rate = euler_rate_matrix(out.roll, out.pitch);
+        if out.attitude {
+            (out.roll, out.pitch) = roll_pitch(&base.rot);
+            out.euler_rate = euler_rate_matrix(out.roll, out.pitch);
+        }
     }
 
     fn pose_error(
