@@ -698,10 +698,17 @@ impl<const N: usize, const M: usize, const J: usize> Resolver<N, M, J> {
     /// (v, ω) of the vehicle from a reduced ζ (zeros on the DOFs that are not free).
     #[inline]
     fn split(&self, zeta: &SVector<f64, N>) -> (Vector3<f64>, Vector3<f64>) {
-        let mut full = [0.0; 6];
-        for k in 0..self.nfree {
-            full[self.free[k]] = zeta[k];
-        }
+        // Selected by comparison rather than stored at a computed index and loaded back
+        // (which waits on store forwarding: this is on the reference's critical path).
+        let full: [f64; 6] = std::array::from_fn(|i| {
+            let mut v = 0.0;
+            for k in 0..self.nfree.min(N) {
+                if self.free[k] == i {
+                    v = zeta[k];
+                }
+            }
+            v
+        });
         (
             Vector3::new(full[0], full[1], full[2]),
             Vector3::new(full[3], full[4], full[5]),

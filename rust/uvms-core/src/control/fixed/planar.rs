@@ -38,20 +38,18 @@ impl TrigCache {
         let d = x - self.angle[k];
         if d.abs() <= 0.0625 {
             let d2 = d * d;
-            // sin d = d − d³/3! + … − d¹¹/11!… to d⁹/9!; cos d to d¹⁰/10!.
+            // sin d to d⁹/9! and cos d to d¹⁰/10! (the next terms are below 2⁻⁶⁰ of the
+            // results for |d| ≤ 1/16), by Estrin's scheme in d²: this is where the
+            // kinematics of each resolution start, on the reference's critical path.
+            let d4 = d2 * d2;
+            let d8 = d4 * d4;
             let sd = d
-                * (1.0
-                    - d2 * (1.0 / 6.0)
-                        * (1.0
-                            - d2 * (1.0 / 20.0)
-                                * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))));
-            let cd = 1.0
-                - d2 * 0.5
-                    * (1.0
-                        - d2 * (1.0 / 12.0)
-                            * (1.0
-                                - d2 * (1.0 / 30.0)
-                                    * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)))));
+                * ((1.0 - d2 * (1.0 / 6.0))
+                    + d4 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))
+                    + d8 * (1.0 / 362880.0));
+            let cd = (1.0 - d2 * 0.5)
+                + d4 * (1.0 / 24.0 - d2 * (1.0 / 720.0))
+                + d8 * (1.0 / 40320.0 - d2 * (1.0 / 3628800.0));
             let (sa, ca) = (self.sin[k], self.cos[k]);
             (sa * cd + ca * sd, ca * cd - sa * sd)
         } else {
@@ -159,10 +157,16 @@ fn angle(c: f64, s: f64) -> f64 {
     if c > 0.0 && s.abs() <= 0.0625 * c {
         let x = s / c;
         let x2 = x * x;
-        x * (1.0
-            - x2 * (1.0 / 3.0
-                - x2 * (1.0 / 5.0
-                    - x2 * (1.0 / 7.0 - x2 * (1.0 / 9.0 - x2 * (1.0 / 11.0 - x2 * (1.0 / 13.0)))))))
+        // Estrin's scheme in x² (depth 3 multiplications instead of Horner's 6: this sits
+        // on the resolver's critical path, task error → ζ_d).
+        let x4 = x2 * x2;
+        let x8 = x4 * x4;
+        let p01 = 1.0 - x2 * (1.0 / 3.0);
+        let p23 = 1.0 / 5.0 - x2 * (1.0 / 7.0);
+        let p45 = 1.0 / 9.0 - x2 * (1.0 / 11.0);
+        let q0 = p01 + x4 * p23;
+        let q1 = p45 + x4 * (1.0 / 13.0);
+        x * (q0 + x8 * q1)
     } else {
         s.atan2(c)
     }
@@ -348,7 +352,31 @@ impl<const N: usize> Backend<N> for Planar {
 
 #[cfg(test)]
 mod tests {
-    use super::angle;
+    use super::{angle, TrigCache};
+
+    #[test]
+    fn the_trig_cache_equals_sin_cos_to_rounding() {
+        let mut cache = TrigCache::new();
+        // Walk an angle in steps up to 0.05 rad (within and past the series' range) and
+        // back, around several bases.
+        let mut x = -3.0f64;
+        let mut step = 0.0137f64;
+        for i in 0..20_000 {
+            if i % 997 == 0 {
+                step = -step * 1.7;
+                if step.abs() > 0.2 {
+                    step = 0.0011f64.copysign(step);
+                }
+            }
+            x += step;
+            let (s, c) = cache.sin_cos(0, x);
+            let (s0, c0) = x.sin_cos();
+            assert!(
+                (s - s0).abs() <= 3.0 * f64::EPSILON && (c - c0).abs() <= 3.0 * f64::EPSILON,
+                "x {x}: ({s}, {c}) vs ({s0}, {c0})"
+            );
+        }
+    }
 
     #[test]
     fn the_small_angle_series_equals_atan2_to_rounding() {
