@@ -123,7 +123,7 @@ impl<const M: usize> SpdFactor<M> {
     /// The factorisation of the symmetric `a`; `None` unless `a` is positive definite
     /// (NaN included). For M = 3 by Sylvester's criterion: the leading principal minors
     /// a₀₀, a₀₀a₁₁ − a₀₁² and det A positive (LDLᵀ's pivots are their ratios).
-    #[inline]
+    #[inline(always)]
     pub fn new(a: &SMatrix<f64, M, M>) -> Option<Self> {
         if M != 3 {
             return Ldlt::new(a).map(Self::Ldlt);
@@ -160,13 +160,13 @@ impl<const M: usize> SpdFactor<M> {
     }
 
     /// Whether the symmetric `a` is positive definite.
-    #[inline]
+    #[inline(always)]
     pub fn is_positive_definite(a: &SMatrix<f64, M, M>) -> bool {
         Self::new(a).is_some()
     }
 
     /// trace(A⁻¹) (see [`Ldlt::inverse_trace`]).
-    #[inline]
+    #[inline(always)]
     pub fn inverse_trace(&self) -> f64 {
         match self {
             Self::Ldlt(f) => f.inverse_trace(),
@@ -175,7 +175,7 @@ impl<const M: usize> SpdFactor<M> {
     }
 
     /// Solve A X = B in place (B: M x K).
-    #[inline]
+    #[inline(always)]
     pub fn solve_mut<const K: usize>(&self, b: &mut SMatrix<f64, M, K>) {
         match self {
             Self::Ldlt(f) => f.solve_mut(b),
@@ -184,7 +184,7 @@ impl<const M: usize> SpdFactor<M> {
     }
 
     /// A⁻¹.
-    #[inline]
+    #[inline(always)]
     pub fn inverse(&self) -> SMatrix<f64, M, M> {
         match self {
             Self::Ldlt(f) => f.inverse(),
