@@ -18,6 +18,10 @@ use nalgebra::{SVector, Vector3};
 pub struct Spatial {
     data: Data,
     scratch: RneaScratch,
+    /// 1 / M and 1 / V of the model's totals (0 without volume): multiplications instead
+    /// of the 6 + 6 per body divisions of the centres and their Jacobians.
+    inv_mass: f64,
+    inv_volume: f64,
 }
 
 impl Spatial {
@@ -25,6 +29,15 @@ impl Spatial {
         Self {
             data: Data::new(model),
             scratch: RneaScratch::new(model),
+            inv_mass: 1.0 / model.bodies.iter().map(|b| b.mass).sum::<f64>(),
+            inv_volume: {
+                let v: f64 = model.bodies.iter().map(|b| b.volume).sum();
+                if v > 0.0 {
+                    1.0 / v
+                } else {
+                    0.0
+                }
+            },
         }
     }
 }
@@ -70,16 +83,15 @@ impl<const N: usize> Backend<N> for Spatial {
         // Tool and centre Jacobians (as `kinematics::jacobian` and
         // `redundancy::center_jacobians`).
         let base = data.world[0];
-        let (mut m_tot, mut v_tot) = (0.0, 0.0);
+        let (inv_m, inv_v) = (self.inv_mass, self.inv_volume);
+        let buoyant = inv_v > 0.0;
         let (mut mc, mut vb) = (Vector3::zeros(), Vector3::zeros());
         for (b, w) in model.bodies.iter().zip(data.world.iter()) {
-            m_tot += b.mass;
-            v_tot += b.volume;
             mc += w.transform_point(&b.com) * b.mass;
             vb += w.transform_point(&b.cob) * b.volume;
         }
-        let r_cg = mc / m_tot;
-        let r_cb = if v_tot > 0.0 { vb / v_tot } else { base.pos };
+        let r_cg = mc * inv_m;
+        let r_cb = if buoyant { vb * inv_v } else { base.pos };
         let r = tip.pos - base.pos;
         for (k, &i) in model.free_vehicle.iter().enumerate() {
             let (lin, ang, d) = if i < 3 {
@@ -108,9 +120,9 @@ impl<const N: usize> Backend<N> for Spatial {
             m_sub += b.mass;
             v_sub += b.volume;
             let axis = w.rot * model.joints[i - 1].axis;
-            let cg = axis.cross(&(sm - w.pos * m_sub)) / m_tot;
-            let cb = if v_tot > 0.0 {
-                axis.cross(&(sv - w.pos * v_sub)) / v_tot
+            let cg = axis.cross(&(sm - w.pos * m_sub)) * inv_m;
+            let cb = if buoyant {
+                axis.cross(&(sv - w.pos * v_sub)) * inv_v
             } else {
                 Vector3::zeros()
             };
