@@ -137,7 +137,13 @@ impl<const M: usize> SpdFactor<M> {
         let c12 = a01 * a02 - a00 * a12;
         let c22 = a00 * a11 - a01 * a01;
         let det = a00 * c00 + a01 * c01 + a02 * c02;
-        // Written so that NaN fails.
+        let inv_det = 1.0 / det;
+        // Written so that NaN fails. The determinant is a cube of the entries, so the
+        // form holds only while det and 1/det are normal numbers (entries within about
+        // 1e±100); outside that LDLᵀ decides and solves.
+        if !(det.is_normal() && inv_det.is_normal() && c00.is_finite() && c11.is_finite()) {
+            return Ldlt::new(a).map(Self::Ldlt);
+        }
         if !(a00 > 0.0 && c22 > 0.0 && det > 0.0) {
             return None;
         }
@@ -153,10 +159,7 @@ impl<const M: usize> SpdFactor<M> {
             adj[(i, j)] = v;
             adj[(j, i)] = v;
         }
-        Some(Self::Adjugate {
-            adj,
-            inv_det: 1.0 / det,
-        })
+        Some(Self::Adjugate { adj, inv_det })
     }
 
     /// Whether the symmetric `a` is positive definite.
@@ -285,6 +288,24 @@ mod tests {
             Matrix3::identity() * f64::NAN,
         ] {
             assert!(!SpdFactor::is_positive_definite(&bad));
+        }
+        // Out of the adjugate's range (det or 1/det not normal, or an infinite entry): LDLᵀ
+        // decides, so tiny and huge scales are accepted and infinities refused as there.
+        for (scale, ok) in [
+            (1e-110, true),
+            (1e110, true),
+            (1e200, true),
+            (f64::INFINITY, false),
+        ] {
+            let a = Matrix3::from_diagonal(&nalgebra::Vector3::new(scale, 2.0 * scale, scale));
+            let f = SpdFactor::new(&a);
+            assert_eq!(f.is_some(), ok, "scale {scale}");
+            assert_eq!(Ldlt::is_positive_definite(&a), ok);
+            if let Some(f) = f {
+                let inv = f.inverse();
+                assert!(inv.iter().all(|x| x.is_finite()));
+                assert!((inv[(0, 0)] * scale - 1.0).abs() < 1e-15, "scale {scale}");
+            }
         }
         // Other sizes are LDLᵀ itself.
         let a = Matrix6::<f64>::identity() * 2.0;

@@ -5,6 +5,7 @@
 //! starts.
 
 use nalgebra::{DVector, UnitQuaternion, Vector3};
+use uvms_core::control::builder::Method;
 use uvms_core::control::fixed::{self, planar::Planar, spatial::Spatial, FixedLoop};
 use uvms_core::control::trajectory::{TimeScaling, TipTrajectory};
 use uvms_core::control::{ClosedLoop, Controller};
@@ -48,8 +49,14 @@ struct Case {
 
 /// The general loop of the batch's controller for `model`, with σ₀ raised when `damped`.
 fn general(model: &Model, damped: bool) -> ClosedLoop {
+    general_with(model, damped, Method::Proposed)
+}
+
+/// As [`general`], with the redundancy resolution's index `method`.
+fn general_with(model: &Model, damped: bool, method: Method) -> ClosedLoop {
     let cfg = TaskConfig {
         action_mode: ActionMode::Residual,
+        controller_index: method,
         ..TaskConfig::default()
     };
     let mut cl = controller_loop(model, &cfg).unwrap();
@@ -178,21 +185,33 @@ fn cases() -> Vec<Case> {
 }
 
 fn check(name: &str, backend_planar: bool) {
-    let model = Model::preset(name).unwrap();
-    let nominal = model.with_payload(0.0, 0.0).unwrap();
-    for case in cases() {
-        let mut slow = general(&model, case.damped);
-        let mut fast: Box<dyn Controller> = if backend_planar {
+    check_with(name, Method::Proposed, cases(), |slow, nominal| {
+        if backend_planar {
             Box::new(
-                FixedLoop::<Planar, 6, 3, 3, 3>::new(&slow, &nominal, Planar::new(&nominal))
-                    .unwrap(),
+                FixedLoop::<Planar, 6, 3, 3, 3>::new(slow, nominal, Planar::new(nominal)).unwrap(),
             )
         } else {
             Box::new(
-                FixedLoop::<Spatial, 9, 6, 6, 3>::new(&slow, &nominal, Spatial::new(&nominal))
+                FixedLoop::<Spatial, 9, 6, 6, 3>::new(slow, nominal, Spatial::new(nominal))
                     .unwrap(),
             )
-        };
+        }
+    });
+}
+
+/// The fixed loop made by `fast` against the general loop with index `method`, for every
+/// case in `cases`.
+fn check_with(
+    name: &str,
+    method: Method,
+    cases: Vec<Case>,
+    fast: impl Fn(&ClosedLoop, &Model) -> Box<dyn Controller>,
+) {
+    let model = Model::preset(name).unwrap();
+    let nominal = model.with_payload(0.0, 0.0).unwrap();
+    for case in cases {
+        let mut slow = general_with(&model, case.damped, method);
+        let mut fast = fast(&slow, &nominal);
         // Two seconds of the task (1000 controller periods).
         let worst = compare(&model, fast.as_mut(), &mut slow, case, 1000, 0.0);
         // The rounding floor: the general loop against itself with its reference started
@@ -201,8 +220,8 @@ fn check(name: &str, backend_planar: bool) {
         // difference over 0.1 ms), so "equal to rounding" means within this floor.
         let mut floor = [0.0f64; 4];
         for eps in [1.0, -1.0, 2.0, -2.0] {
-            let mut twin = general(&model, case.damped);
-            let mut slow2 = general(&model, case.damped);
+            let mut twin = general_with(&model, case.damped, method);
+            let mut slow2 = general_with(&model, case.damped, method);
             let f = compare(
                 &model,
                 &mut twin,
@@ -238,6 +257,35 @@ fn planar_fixed_loop_equals_the_general_loop() {
 #[test]
 fn spatial_fixed_loop_equals_the_general_loop() {
     check("paper-6dof", false);
+}
+
+/// Han's index has no roll-pitch term, so the fixed loop skips the attitude terms; and a
+/// 4-joint arm takes the LDLᵀ path for the SMC's joint block (3 x 3 blocks use the
+/// adjugate).
+#[test]
+fn fixed_loop_equals_the_general_loop_without_attitude_terms_and_with_four_joints() {
+    let some: Vec<Case> = cases().into_iter().step_by(2).collect();
+    check_with(
+        "paper-planar",
+        Method::Han,
+        some.clone(),
+        |slow, nominal| {
+            Box::new(
+                FixedLoop::<Planar, 6, 3, 3, 3>::new(slow, nominal, Planar::new(nominal)).unwrap(),
+            )
+        },
+    );
+    check_with(
+        "bluerov2-heavy-alpha5",
+        Method::Proposed,
+        some,
+        |slow, nominal| {
+            Box::new(
+                FixedLoop::<Spatial, 10, 6, 6, 4>::new(slow, nominal, Spatial::new(nominal))
+                    .unwrap(),
+            )
+        },
+    );
 }
 
 #[test]

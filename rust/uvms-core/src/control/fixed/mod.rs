@@ -509,6 +509,13 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         qm.axpy(-h, &qdot, 1.0);
         let dp = x.att * v * h;
         let turn = UnitQuaternion::from_scaled_axis(w * h);
+        // nalgebra gives the identity (with +0 imaginary parts) for a tiny rotation at ±h
+        // alike; its conjugate would carry −0s.
+        let back = if turn.imag() == Vector3::zeros() {
+            turn
+        } else {
+            turn.conjugate()
+        };
         (
             Cfg {
                 pos: x.pos + dp,
@@ -517,7 +524,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             },
             Cfg {
                 pos: x.pos - dp,
-                att: x.att * turn.conjugate(),
+                att: x.att * back,
                 q: qm,
             },
         )

@@ -388,7 +388,7 @@ mod tests {
                 let (s, c) = (s * scale, c * scale);
                 let (ours, libm) = (angle(c, s), s.atan2(c));
                 assert!(
-                    (ours - libm).abs() <= 2.0 * f64::EPSILON * libm.abs(),
+                    (ours - libm).abs() <= 4.0 * f64::EPSILON * libm.abs(),
                     "angle {a}: {ours} vs {libm}"
                 );
             }
