@@ -138,24 +138,21 @@ impl<const M: usize> SpdFactor<M> {
         let c22 = a00 * a11 - a01 * a01;
         let det = a00 * c00 + a01 * c01 + a02 * c02;
         let inv_det = 1.0 / det;
-        // Written so that NaN fails. The determinant is a cube of the entries, so the
-        // form holds only while det and 1/det are normal numbers (entries within about
-        // 1e±100); outside that LDLᵀ decides and solves.
-        if !(det.is_normal() && inv_det.is_normal() && c00.is_finite() && c11.is_finite()) {
+        // The determinant is a cube of the entries, so the form holds only while det,
+        // 1/det and every cofactor are finite and normal (entries within about 1e±100);
+        // outside that LDLᵀ decides and solves. Written so that NaN fails.
+        let cofactors = [c00, c01, c02, c11, c12, c22];
+        if !(det.is_normal() && inv_det.is_normal() && cofactors.iter().all(|c| c.is_finite())) {
             return Ldlt::new(a).map(Self::Ldlt);
         }
         if !(a00 > 0.0 && c22 > 0.0 && det > 0.0) {
             return None;
         }
         let mut adj = SMatrix::<f64, M, M>::zeros();
-        for (i, j, v) in [
-            (0, 0, c00),
-            (0, 1, c01),
-            (0, 2, c02),
-            (1, 1, c11),
-            (1, 2, c12),
-            (2, 2, c22),
-        ] {
+        for ((i, j), v) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+            .into_iter()
+            .zip(cofactors)
+        {
             adj[(i, j)] = v;
             adj[(j, i)] = v;
         }
