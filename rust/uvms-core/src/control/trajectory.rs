@@ -225,6 +225,31 @@ impl TipTrajectory {
         }
     }
 
+    /// Whether the target is at rest at time `t` (s), and on which side of the motion:
+    /// `Some(false)` before it starts (and always for a hold), `Some(true)` after it ends,
+    /// `None` while moving (or for a NaN time). Two times with the same `Some` side give
+    /// bit-identical [`Self::sample`]s.
+    pub fn rest_side(&self, t: f64) -> Option<bool> {
+        match self {
+            TipTrajectory::Hold { .. } => Some(false),
+            TipTrajectory::Line {
+                start_time,
+                duration,
+                ..
+            } => {
+                // The same τ and the same tests as `sample` and `TimeScaling::eval`.
+                let tau = (t - start_time) / duration;
+                if tau <= 0.0 {
+                    Some(false)
+                } else if tau >= 1.0 {
+                    Some(true)
+                } else {
+                    None
+                }
+            }
+        }
+    }
+
     /// The target at time `t` (s) into `out`.
     pub fn sample(&self, t: f64, out: &mut TipTarget) {
         match self {
@@ -285,8 +310,8 @@ mod tests {
         assert!(a.abs() < 1e-6);
     }
 
-    #[test]
-    fn line_velocity_matches_differences() {
+    /// A turning line from t = 0.5 s to 6.5 s, and its start.
+    fn test_line() -> (Pose, TipTrajectory) {
         let start = Pose::from_xyz_rpy([0.2, 0.0, 1.0], [0.1, 0.5, -0.3]);
         let traj = TipTrajectory::line_by(
             start,
@@ -297,6 +322,45 @@ mod tests {
             TimeScaling::Cubic,
         )
         .unwrap();
+        (start, traj)
+    }
+
+    #[test]
+    fn samples_on_one_rest_side_are_identical() {
+        let (start, traj) = test_line();
+        let bits = |t: f64| {
+            let p = traj.at(t);
+            let mut v: Vec<u64> = p.position.iter().map(|x| x.to_bits()).collect();
+            v.extend(p.rotation.iter().map(|x| x.to_bits()));
+            v.extend(p.twist().iter().map(|x| x.to_bits()));
+            v.extend(p.linear_acceleration.iter().map(|x| x.to_bits()));
+            v.extend(p.angular_acceleration.iter().map(|x| x.to_bits()));
+            v
+        };
+        // The edges are τ = 0 and τ = 1 as `sample` computes τ.
+        let end = 0.5 + 6.0;
+        for (side, times) in [
+            (Some(false), [-3.0, 0.0, 0.5]),
+            (Some(true), [end, end + 1e-3, 40.0]),
+        ] {
+            for t in times {
+                assert_eq!(traj.rest_side(t), side, "t {t}");
+                assert_eq!(bits(t), bits(times[0]), "t {t}");
+            }
+        }
+        for t in [0.5f64.next_up(), 3.0, end.next_down()] {
+            assert_eq!(traj.rest_side(t), None, "t {t}");
+        }
+        assert_eq!(traj.rest_side(f64::NAN), None);
+        // Just inside the motion the target differs from the rest on either side.
+        assert_ne!(bits(0.5 + 1e-3), bits(0.5));
+        assert_ne!(bits(end - 1e-3), bits(end));
+        assert_eq!(TipTrajectory::hold(start).rest_side(f64::NAN), Some(false));
+    }
+
+    #[test]
+    fn line_velocity_matches_differences() {
+        let (start, traj) = test_line();
         let p0 = traj.at(0.0);
         assert!((p0.position - start.pos).norm() < 1e-15);
         let p1 = traj.at(10.0);

@@ -636,13 +636,33 @@ pub(crate) fn rnea_two_velocity(
         ip * b.avel + body_coriolis(&ip, &b.vel, &b.w),
         -Vector3::new(gx, gz, c.z * gx - c.x * gz),
     ];
-    for (wrench, dst) in wrenches
-        .iter()
-        .zip([out.unit_mass, out.unit_coriolis, out.unit_gravity])
-    {
-        f.iter_mut().for_each(|x| *x = Vector3::zeros());
-        f[last] = *wrench;
-        project_planar(model, data, f, dst);
+    project_from_last(
+        model,
+        data,
+        wrenches,
+        [out.unit_mass, out.unit_coriolis, out.unit_gravity],
+    );
+}
+
+/// [`project_planar`] of wrenches `w` that act on the last body alone, all `K` in one pass
+/// down the chain (the same values; a zero may differ in sign, as the sum onto zero wrenches
+/// is not formed).
+fn project_from_last<const K: usize>(
+    model: &Model,
+    data: &Data,
+    mut w: [Vector3<f64>; K],
+    mut out: [&mut [f64]; K],
+) {
+    let p = &data.planar.bodies;
+    for i in (1..model.bodies.len()).rev() {
+        let axis = model.joints[i - 1].axis.y;
+        for (wk, ok) in w.iter_mut().zip(out.iter_mut()) {
+            ok[2 + i] = axis * wk[2];
+            *wk = p[i].local.force_to_parent(wk);
+        }
+    }
+    for (wk, ok) in w.iter().zip(out) {
+        ok[..3].copy_from_slice(wk.as_slice());
     }
 }
 

@@ -374,9 +374,15 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         self.index
     }
 
+    /// The tool target at `t` into `self.target`: sampled once per distinct time, and not
+    /// again while the target stays at rest on the same side of its motion (the same
+    /// values bit for bit).
     fn sample(&mut self, trajectory: &TipTrajectory, t: f64) {
         if t != self.target_t {
-            trajectory.sample(t, &mut self.target);
+            let side = trajectory.rest_side(t);
+            if side.is_none() || side != trajectory.rest_side(self.target_t) {
+                trajectory.sample(t, &mut self.target);
+            }
             self.target_t = t;
         }
     }
@@ -705,11 +711,27 @@ impl<const N: usize, const M: usize, const J: usize> Resolver<N, M, J> {
     /// (v, ω) of the vehicle from a reduced ζ (zeros on the DOFs that are not free).
     #[inline]
     fn split(&self, zeta: &SVector<f64, N>) -> (Vector3<f64>, Vector3<f64>) {
-        // Selected by comparison rather than stored at a computed index and loaded back
-        // (which waits on store forwarding: this is on the reference's critical path).
+        // The two layouts of the compiled models directly (free DOFs are sorted, so six
+        // are 0..6, and the planar three are surge, heave, pitch): this runs about ten times
+        // per period. (N − J is the free-DOF count, a constant of the instance.)
+        let nf = N - J;
+        if nf == 6 {
+            return (
+                Vector3::new(zeta[0], zeta[1], zeta[2]),
+                Vector3::new(zeta[3], zeta[4], zeta[5]),
+            );
+        }
+        if nf == 3 && self.free[..3] == [0, 2, 4] {
+            return (
+                Vector3::new(zeta[0], 0.0, zeta[1]),
+                Vector3::new(0.0, zeta[2], 0.0),
+            );
+        }
+        // Otherwise selected by comparison rather than stored at a computed index and
+        // loaded back (which waits on store forwarding).
         let full: [f64; 6] = std::array::from_fn(|i| {
             let mut v = 0.0;
-            for k in 0..self.nfree.min(N) {
+            for k in 0..nf {
                 if self.free[k] == i {
                     v = zeta[k];
                 }

@@ -172,6 +172,26 @@ fn angle(c: f64, s: f64) -> f64 {
     }
 }
 
+/// asin x: for |x| ≤ 1/16 (pitch within 3.6°) the series to x¹³ (the next term is below
+/// 2⁻⁶¹ of the result), equal to `asin` to rounding; else `asin`.
+#[inline]
+fn asin(x: f64) -> f64 {
+    if x.abs() <= 0.0625 {
+        let x2 = x * x;
+        let x4 = x2 * x2;
+        let x8 = x4 * x4;
+        // Coefficients (2n)! / (4ⁿ (n!)² (2n + 1)), by Estrin's scheme in x².
+        let p01 = 1.0 + x2 * (1.0 / 6.0);
+        let p23 = 3.0 / 40.0 + x2 * (5.0 / 112.0);
+        let p45 = 35.0 / 1152.0 + x2 * (63.0 / 2816.0);
+        let q0 = p01 + x4 * p23;
+        let q1 = p45 + x4 * (231.0 / 13312.0);
+        x * (q0 + x8 * q1)
+    } else {
+        x.asin()
+    }
+}
+
 impl<const N: usize> Backend<N> for Planar {
     fn task(
         &mut self,
@@ -210,7 +230,9 @@ impl<const N: usize> Backend<N> for Planar {
         // totals, so r_CG and r_CB need no division), and the centre Jacobian's columns
         // from the sums over each joint's subtree: the same terms as the general
         // `centre_jacobians`, in a different order of rounding.
-        let mut pts = [(0.0, 0.0, 0.0, 0.0); planar::MAX_BODIES];
+        // (N ≥ nb: the bodies are the joints and the vehicle; sized N, not MAX_BODIES, so
+        // that no large array is zeroed per call.)
+        let mut pts = [(0.0, 0.0, 0.0, 0.0); N];
         let (mut dx, mut dz) = (0.0, 0.0);
         for (k, (s, p)) in bodies.iter().zip(pts.iter_mut()).enumerate().take(nb) {
             let (gx, gz) = s.world.transform_point(self.com[k].0, self.com[k].1);
@@ -271,7 +293,7 @@ impl<const N: usize> Backend<N> for Planar {
         } else {
             r21.atan2(r22)
         };
-        out.pitch = -rot[(2, 0)].clamp(-1.0, 1.0).asin();
+        out.pitch = -asin(rot[(2, 0)].clamp(-1.0, 1.0));
         let c_roll = if rot[(2, 2)] < 0.0 { -1.0 } else { 1.0 };
         let (c_pitch, s_pitch) = (rot[(2, 2)].abs(), -rot[(2, 0)]);
         out.euler_rate = Matrix3::new(
@@ -352,7 +374,25 @@ impl<const N: usize> Backend<N> for Planar {
 
 #[cfg(test)]
 mod tests {
-    use super::{angle, TrigCache};
+    use super::{angle, asin, TrigCache};
+
+    #[test]
+    fn the_small_pitch_series_equals_asin_to_rounding() {
+        for k in -3000..=3000 {
+            let x = k as f64 * (0.1 / 3000.0);
+            for v in [x, x * (1.0 + 1e-15), x.next_up()] {
+                let (ours, libm) = (asin(v), v.asin());
+                assert!(
+                    (ours - libm).abs() <= 2.0 * f64::EPSILON * libm.abs(),
+                    "asin {v}: {ours} vs {libm}"
+                );
+            }
+        }
+        assert_eq!(asin(0.0).to_bits(), 0.0f64.to_bits());
+        assert_eq!(asin(-0.0).to_bits(), (-0.0f64).to_bits());
+        assert_eq!(asin(1.0), 1.0f64.asin());
+        assert!(asin(f64::NAN).is_nan());
+    }
 
     #[test]
     fn the_trig_cache_equals_sin_cos_to_rounding() {
