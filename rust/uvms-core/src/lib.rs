@@ -18,6 +18,7 @@ pub mod model;
 pub mod paper;
 pub mod spatial;
 pub mod state;
+pub mod trig;
 
 // The public API at the root, one line per family; everything else is reached through its
 // module (and internals are `pub(crate)`).

@@ -104,9 +104,12 @@ impl TipTarget {
     }
 }
 
-/// A tool-frame trajectory in the earth frame. Small and `Copy`: store one per
+/// A tool-frame trajectory in the earth frame. `Copy` (under 400 bytes): store one per
 /// environment.
 #[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, PartialEq)]
+// The line's precomputed turn makes it larger than a hold; both stay inline (one per
+// environment, sampled on the controller's hot path), so no box.
+#[allow(clippy::large_enum_variant)]
 pub enum TipTrajectory {
     /// Hold one pose for all t.
     Hold { pose: Pose },
@@ -120,6 +123,12 @@ pub enum TipTrajectory {
         start_time: f64,
         duration: f64,
         scaling: TimeScaling,
+        /// |δ| (rad) and, with u = δ/|δ| and K = u× (the cross-product matrix), K R₀ and
+        /// K² R₀ (zeros without a turn): Exp(s δ) R₀ = R₀ + sin(s|δ|) K R₀ +
+        /// (1 − cos(s|δ|)) K² R₀ (Rodrigues), so that sampling needs no matrix product.
+        turn_angle: f64,
+        turn_cross: Matrix3<f64>,
+        turn_cross2: Matrix3<f64>,
     },
 }
 
@@ -178,6 +187,12 @@ impl TipTrajectory {
                 "a half turn from the start has no unique axis",
             ));
         }
+        let turn_angle = rotation.norm();
+        let cross = if turn_angle > 0.0 {
+            (rotation / turn_angle).cross_matrix()
+        } else {
+            Matrix3::zeros()
+        };
         Ok(TipTrajectory::Line {
             start,
             end,
@@ -185,6 +200,9 @@ impl TipTrajectory {
             start_time,
             duration,
             scaling,
+            turn_angle,
+            turn_cross: cross * start.rot,
+            turn_cross2: cross * (cross * start.rot),
         })
     }
 
@@ -252,6 +270,17 @@ impl TipTrajectory {
 
     /// The target at time `t` (s) into `out`.
     pub fn sample(&self, t: f64, out: &mut TipTarget) {
+        self.sample_with(t, out, f64::sin_cos);
+    }
+
+    /// [`Self::sample`] with (sin, cos) of the turn's angle from `sin_cos` (which must equal
+    /// `f64::sin_cos` to rounding; e.g. a [`crate::trig::TrigCache`]).
+    pub fn sample_with(
+        &self,
+        t: f64,
+        out: &mut TipTarget,
+        sin_cos: impl FnOnce(f64) -> (f64, f64),
+    ) {
         match self {
             TipTrajectory::Hold { pose } => *out = TipTarget::at_rest(pose),
             TipTrajectory::Line {
@@ -261,13 +290,20 @@ impl TipTrajectory {
                 start_time,
                 duration,
                 scaling,
+                turn_angle,
+                turn_cross,
+                turn_cross2,
             } => {
                 let tau = (t - start_time) / duration;
                 let (s, ds, dds) = scaling.eval(tau);
                 let (sd, sdd) = (ds / duration, dds / (duration * duration));
                 let dp = end.pos - start.pos;
                 out.position = start.pos + dp * s;
-                out.rotation = rotation_exp(&(rotation * s)) * start.rot;
+                let (sn, cs) = sin_cos(s * turn_angle);
+                let vers = 1.0 - cs;
+                for k in 0..9 {
+                    out.rotation[k] = start.rot[k] + sn * turn_cross[k] + vers * turn_cross2[k];
+                }
                 out.linear_velocity = dp * sd;
                 out.angular_velocity = rotation * sd;
                 out.linear_acceleration = dp * sdd;
@@ -356,6 +392,31 @@ mod tests {
         assert_ne!(bits(0.5 + 1e-3), bits(0.5));
         assert_ne!(bits(end - 1e-3), bits(end));
         assert_eq!(TipTrajectory::hold(start).rest_side(f64::NAN), Some(false));
+    }
+
+    #[test]
+    fn line_rotation_is_the_exponential_of_the_scaled_turn() {
+        let (start, traj) = test_line();
+        let delta = Vector3::new(0.1, 0.35, 0.2);
+        for t in [0.6, 1.7, 3.5, 5.0, 6.4] {
+            let p = traj.at(t);
+            let s = TimeScaling::Cubic.eval((t - 0.5) / 6.0).0;
+            let want = rotation_exp(&(delta * s)) * start.rot;
+            assert!((p.rotation - want).amax() < 4.0 * f64::EPSILON, "t {t}");
+            let ortho = p.rotation.transpose() * p.rotation - Matrix3::identity();
+            assert!(ortho.amax() < 4.0 * f64::EPSILON, "t {t}");
+        }
+        // No turn: the start rotation exactly.
+        let flat = TipTrajectory::line_by(
+            start,
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::zeros(),
+            0.0,
+            2.0,
+            TimeScaling::Quintic,
+        )
+        .unwrap();
+        assert_eq!(flat.at(0.7).rotation, start.rot);
     }
 
     #[test]

@@ -27,6 +27,7 @@ use crate::energy::EnergyMeter;
 use crate::integrate::{State, Stepper};
 use crate::linalg::SpdFactor;
 use crate::model::Model;
+use crate::trig::TrigCache;
 use nalgebra::{
     Matrix3, Matrix6, Quaternion, SMatrix, SVector, SymmetricEigen, UnitQuaternion, Vector3,
     Vector4,
@@ -227,6 +228,8 @@ pub struct FixedLoop<B: Backend<N>, const N: usize, const M: usize, const NF: us
     /// The tool target of the last sampled time.
     target: TipTarget,
     target_t: f64,
+    /// sin and cos of the tool line's turn angle (it moves little between samples).
+    line_trig: TrigCache<1>,
     // Controller output.
     tau_command: SVector<f64, N>,
     thrust: Vec<f64>,
@@ -342,6 +345,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             zeta_d_fresh: false,
             target: TipTarget::at_rest(&crate::spatial::Pose::identity()),
             target_t: f64::NAN,
+            line_trig: TrigCache::new(),
             tau_command: SVector::zeros(),
             thrust: vec![0.0; nominal.thrusters.len()],
             tau_applied: vec![0.0; N],
@@ -381,7 +385,8 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         if t != self.target_t {
             let side = trajectory.rest_side(t);
             if side.is_none() || side != trajectory.rest_side(self.target_t) {
-                trajectory.sample(t, &mut self.target);
+                let trig = &mut self.line_trig;
+                trajectory.sample_with(t, &mut self.target, |x| trig.sin_cos(0, x));
             }
             self.target_t = t;
         }
