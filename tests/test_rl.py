@@ -177,6 +177,20 @@ def test_same_seeds_give_every_mode_the_same_episodes():
                 np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), key)
 
 
+def test_compare_strips_training_only_kwargs():
+    trained = {
+        "action_mode": "torque",
+        "controller_index": "han",
+        "jl_buffer": 0.6,
+        "w_jl": 0.5,
+        "start_joint_fraction": 0.95,
+    }
+    assert compare.acting_kwargs(trained) == {"action_mode": "torque", "controller_index": "han"}
+    # Every stripped key is a real env setting.
+    env = gym.make("UVMS-v0", **{k: trained[k] for k in compare.TRAINING_KEYS & trained.keys()})
+    env.close()
+
+
 def recompute(ref: list[dict], other: list[dict]) -> dict[str, float]:
     """The paired statistics of compare, from the per-episode records alone."""
     both = [

@@ -59,9 +59,20 @@ REWARD_KEYS = frozenset(
     }
 )
 
+#: Task settings that shape only training: the reward's, and the spread of the start
+#: joint angles (a wider spread in training puts more starts near a limit). Every policy is
+#: compared on the common task.
+TRAINING_KEYS = REWARD_KEYS | {"start_joint_fraction"}
+
 #: Bootstrap resamples and the seed of their generator.
 RESAMPLES = 10_000
 BOOTSTRAP_SEED = 12345
+
+
+def acting_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env kwargs a policy is compared with: its own, less those that only shaped its
+    training (`TRAINING_KEYS`)."""
+    return {k: v for k, v in env_kwargs.items() if k not in TRAINING_KEYS}
 
 
 def resolve(name: str) -> Any:
@@ -180,10 +191,7 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
         int(round(task.get("episode_seconds", 10.0) / task.get("control_dt", 0.02))) for _ in names
     )
     bar = _progress(total, not args.no_progress)
-    acting = {
-        name: {k: v for k, v in spec.env_kwargs.items() if k not in REWARD_KEYS}
-        for name, spec in specs.items()
-    }
+    acting = {name: acting_kwargs(spec.env_kwargs) for name, spec in specs.items()}
     for name, spec in specs.items():
         kwargs = {**task, **acting[name]}
         eps, trace = run_episodes(

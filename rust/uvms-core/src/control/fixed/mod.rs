@@ -458,7 +458,10 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
                 factor = SpdFactor::new(&jjt);
             }
         }
-        let ch = factor.ok_or(ControlError::Singular)?;
+        // (Not `ok_or`: that builds and drops the error on every call.)
+        let Some(ch) = factor else {
+            return Err(ControlError::Singular);
+        };
         let (index, grad) = if r.index_active {
             r.index_gradient(k, &x.q)
         } else {
