@@ -295,15 +295,16 @@ pub fn sync_from_spatial(data: &mut Data) {
 /// angles `q` (rad, n). The spatial poses `data.local`/`data.world` are not touched.
 /// Requires [`model_is_planar`].
 pub fn update(model: &Model, data: &mut Data, pos: &Vector3<f64>, rot: &Matrix3<f64>, q: &[f64]) {
-    update_with(model, data, pos, rot, |k| {
+    update_with::<true>(model, data, pos, rot, |k| {
         (model.joints[k].axis.y * q[k]).sin_cos()
     });
 }
 
 /// [`update`] with the joint rotations given as (sin, cos) of each joint's angle about +y
-/// (a_y q_k, a_y = ±1 the axis) by `trig(k)`.
+/// (a_y q_k, a_y = ±1 the axis) by `trig(k)`; the poses relative to the parents only if
+/// `LOCAL` (the world poses always).
 #[inline]
-pub(crate) fn update_with(
+pub(crate) fn update_with<const LOCAL: bool>(
     model: &Model,
     data: &mut Data,
     pos: &Vector3<f64>,
@@ -312,7 +313,14 @@ pub(crate) fn update_with(
 ) {
     debug_assert!(model_is_planar(model) && about_y(rot));
     let p = &mut data.planar.bodies[..model.bodies.len()];
-    p[0].world = Pose2::of(&Pose::new(*rot, *pos));
+    p[0].world = Pose2 {
+        r00: rot[(0, 0)],
+        r02: rot[(0, 2)],
+        r20: rot[(2, 0)],
+        r22: rot[(2, 2)],
+        px: pos.x,
+        pz: pos.z,
+    };
     for (k, j) in model.joints.iter().enumerate() {
         // Rotation by q about ±y: in (x, z) coordinates [[c, s], [−s, c]] for +y.
         let (s, c) = trig(k);
@@ -326,7 +334,9 @@ pub(crate) fn update_with(
         };
         let local = Pose2::of(&j.origin).compose(&joint);
         let world = p[k].world.compose(&local);
-        p[k + 1].local = local;
+        if LOCAL {
+            p[k + 1].local = local;
+        }
         p[k + 1].world = world;
     }
 }

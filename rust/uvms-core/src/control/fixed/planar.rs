@@ -82,15 +82,22 @@ impl Planar {
     }
 
     /// In-plane poses of every body for (`pose`, `q`) (the attitude must be a pure pitch:
-    /// the planar reference and plant keep it one exactly); returns the attitude matrix.
-    fn update(&mut self, model: &Model, pose: VehiclePose<'_>, q: &[f64]) -> Matrix3<f64> {
+    /// the planar reference and plant keep it one exactly), relative to the parents too if
+    /// `LOCAL` (the dynamics need them, the task kinematics do not); returns the attitude
+    /// matrix.
+    fn update<const LOCAL: bool>(
+        &mut self,
+        model: &Model,
+        pose: VehiclePose<'_>,
+        q: &[f64],
+    ) -> Matrix3<f64> {
         let rot = pose.attitude.to_rotation_matrix().into_inner();
         debug_assert!(
             about_y(&rot),
             "the planar backend needs a pure-pitch attitude"
         );
         let trig = &mut self.trig;
-        planar::update_with(model, &mut self.data, pose.position, &rot, |k| {
+        planar::update_with::<LOCAL>(model, &mut self.data, pose.position, &rot, |k| {
             trig.sin_cos(k, model.joints[k].axis.y * q[k])
         });
         rot
@@ -106,7 +113,7 @@ impl<const N: usize> Backend<N> for Planar {
         target: &TipTarget,
         out: &mut TaskKinematics<N>,
     ) {
-        let rot = self.update(model, pose, q);
+        let rot = self.update::<false>(model, pose, q);
         let bodies = &self.data.planar.bodies;
         let nb = model.bodies.len();
         let base = bodies[0].world;
@@ -258,7 +265,7 @@ impl<const N: usize> Backend<N> for Planar {
         zeta_r_dot: &SVector<f64, N>,
         out: &mut ControlDynamics<N>,
     ) {
-        self.update(model, pose, q);
+        self.update::<true>(model, pose, q);
         planar::rnea_two_velocity(
             model,
             &mut self.data,
