@@ -438,3 +438,46 @@ fn a_loaded_controller_continues_bit_identically() {
         }
     }
 }
+
+/// A reset starts an episode that does not depend on the episodes before it: a controller
+/// that ran another episode first then gives, after a reset, the same outputs bit for bit
+/// as a fresh one (the trigonometry caches are cleared): for the general loop and both
+/// fixed backends.
+#[test]
+fn a_reset_episode_does_not_depend_on_the_last() {
+    for name in ["paper-planar", "paper-6dof"] {
+        let model = Model::preset(name).unwrap();
+        let nominal = model.with_payload(0.0, 0.0).unwrap();
+        for fixed_form in [false, true] {
+            let make = || -> Box<dyn Controller> {
+                let g = general(&model, false);
+                if fixed_form {
+                    fixed::compile(g, &nominal)
+                } else {
+                    Box::new(g)
+                }
+            };
+            let start = |shift: f64| {
+                let mut s = State::zeros(&model);
+                s.q = DVector::from_fn(model.njoints(), |k, _| 0.2 - 0.1 * k as f64 + shift);
+                s
+            };
+            let line = TipTrajectory::hold(uvms_core::spatial::Pose::identity());
+            let episode = |c: &mut dyn Controller| {
+                let mut s = start(0.0);
+                // As the environments do: no null-space action carried over.
+                c.set_gamma(&vec![0.0; model.ndof()]);
+                c.reset(&nominal, &s, &line, 0.0).unwrap();
+                drive(&model, c, 40, &mut s);
+                (s, c.actuators().0.to_vec(), c.desired_zeta().0.to_vec())
+            };
+            let mut fresh = make();
+            let want = episode(fresh.as_mut());
+            let mut used = make();
+            let mut other = start(0.03);
+            used.reset(&nominal, &other, &line, 0.0).unwrap();
+            drive(&model, used.as_mut(), 40, &mut other);
+            assert_eq!(episode(used.as_mut()), want, "{name} fixed={fixed_form}");
+        }
+    }
+}

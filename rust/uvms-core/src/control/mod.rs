@@ -69,7 +69,9 @@ impl LoopConfig {
 /// [`ClosedLoop`] is the general implementation; [`crate::control::fixed::FixedLoop`] the
 /// fixed-size one for the common model sizes ([`crate::control::fixed::compile`] picks).
 pub trait Controller: Send + Sync + std::fmt::Debug {
-    /// Start at plant state `state` (its configuration) and time `t0`.
+    /// Start at plant state `state` (its configuration) and time `t0`, tracking
+    /// `trajectory`: `advance` and `advance_reference` must be given the same trajectory
+    /// until the next reset (the fixed-size loop keeps its samples).
     fn reset(
         &mut self,
         nominal: &Model,

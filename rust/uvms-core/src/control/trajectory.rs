@@ -248,6 +248,9 @@ impl TipTrajectory {
     /// `None` while moving (or for a NaN time). Two times with the same `Some` side give
     /// bit-identical [`Self::sample`]s.
     pub fn rest_side(&self, t: f64) -> Option<bool> {
+        if t.is_nan() {
+            return None;
+        }
         match self {
             TipTrajectory::Hold { .. } => Some(false),
             TipTrajectory::Line {
@@ -391,7 +394,9 @@ mod tests {
         // Just inside the motion the target differs from the rest on either side.
         assert_ne!(bits(0.5 + 1e-3), bits(0.5));
         assert_ne!(bits(end - 1e-3), bits(end));
-        assert_eq!(TipTrajectory::hold(start).rest_side(f64::NAN), Some(false));
+        let hold = TipTrajectory::hold(start);
+        assert_eq!(hold.rest_side(-1e9), Some(false));
+        assert_eq!(hold.rest_side(f64::NAN), None);
     }
 
     #[test]

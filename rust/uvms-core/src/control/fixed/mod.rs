@@ -138,6 +138,9 @@ pub trait Backend<const N: usize>:
         twist_desired: (&Vector3<f64>, &Vector3<f64>),
     ) -> PoseError;
 
+    /// Forget any values cached from earlier calls (a new episode).
+    fn clear_caches(&mut self) {}
+
     /// The SMC's nominal-model terms at the plant state (`pose`, `q`, ζ) for ζ_r, ζ̇_r.
     #[allow(clippy::too_many_arguments)]
     fn dynamics(
@@ -811,6 +814,9 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         self.t = t0;
         self.t0 = t0;
         self.target_t = f64::NAN;
+        // A new episode starts from empty caches, so that it does not depend on the last.
+        self.line_trig = TrigCache::new();
+        self.backend.clear_caches();
         self.finish(nominal, trajectory)
     }
 

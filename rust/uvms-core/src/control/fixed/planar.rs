@@ -105,6 +105,10 @@ impl Planar {
 }
 
 impl<const N: usize> Backend<N> for Planar {
+    fn clear_caches(&mut self) {
+        self.trig = TrigCache::new();
+    }
+
     fn task(
         &mut self,
         model: &Model,
