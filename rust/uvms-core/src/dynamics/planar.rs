@@ -182,13 +182,19 @@ impl Pose2 {
     /// The in-plane part of a spatial pose that rotates about y.
     #[inline]
     pub fn of(p: &Pose) -> Self {
+        Self::from_parts(&p.rot, &p.pos)
+    }
+
+    /// [`Self::of`] the pose with rotation `rot` and origin `pos`.
+    #[inline]
+    pub fn from_parts(rot: &Matrix3<f64>, pos: &Vector3<f64>) -> Self {
         Self {
-            r00: p.rot[(0, 0)],
-            r02: p.rot[(0, 2)],
-            r20: p.rot[(2, 0)],
-            r22: p.rot[(2, 2)],
-            px: p.pos.x,
-            pz: p.pos.z,
+            r00: rot[(0, 0)],
+            r02: rot[(0, 2)],
+            r20: rot[(2, 0)],
+            r22: rot[(2, 2)],
+            px: pos.x,
+            pz: pos.z,
         }
     }
 
@@ -313,14 +319,7 @@ pub(crate) fn update_with<const LOCAL: bool>(
 ) {
     debug_assert!(model_is_planar(model) && about_y(rot));
     let p = &mut data.planar.bodies[..model.bodies.len()];
-    p[0].world = Pose2 {
-        r00: rot[(0, 0)],
-        r02: rot[(0, 2)],
-        r20: rot[(2, 0)],
-        r22: rot[(2, 2)],
-        px: pos.x,
-        pz: pos.z,
-    };
+    p[0].world = Pose2::from_parts(rot, pos);
     for (k, j) in model.joints.iter().enumerate() {
         // Rotation by q about ±y: in (x, z) coordinates [[c, s], [−s, c]] for +y.
         let (s, c) = trig(k);

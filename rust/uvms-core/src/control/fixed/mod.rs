@@ -200,7 +200,6 @@ struct Resolver<const N: usize, const M: usize, const J: usize> {
     limits: [(f64, f64); J],
     /// For each free DOF k < NF: its index in ν (0..6).
     free: [usize; 6],
-    nfree: usize,
     index_active: bool,
 }
 
@@ -308,7 +307,6 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
                 (j.upper + j.lower, 1.0 / (j.upper - j.lower))
             }),
             free,
-            nfree: NF,
             index_active: rc.kappa > 0.0 || !w.is_zero(),
         };
         let pb = sc.payload_bound;
@@ -764,7 +762,7 @@ impl<const N: usize, const M: usize, const J: usize> Resolver<N, M, J> {
         let wd = self.w1.component_mul(&k.d);
         let j1 = 0.5 * k.d.dot(&wd);
         let mut g = k.jd.transpose() * wd;
-        let nf = self.nfree;
+        let nf = N - J;
         let mut j2 = 0.0;
         for j in 0..J {
             let (sum, inv_span) = self.limits[j];
