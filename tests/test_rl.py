@@ -184,8 +184,16 @@ def test_compare_strips_training_only_kwargs():
         "jl_buffer": 0.6,
         "w_jl": 0.5,
         "start_joint_fraction": 0.95,
+        "payload_range": [5.0, 10.0],
     }
     assert compare.acting_kwargs(trained) == {"action_mode": "torque", "controller_index": "han"}
+    # The held-out evaluations of a run drop the spread but keep its reward.
+    assert train.target_task(trained) == {
+        "action_mode": "torque",
+        "controller_index": "han",
+        "jl_buffer": 0.6,
+        "w_jl": 0.5,
+    }
     # Every stripped key is a real env setting.
     env = gym.make("UVMS-v0", **{k: trained[k] for k in compare.TRAINING_KEYS & trained.keys()})
     env.close()

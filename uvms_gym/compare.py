@@ -37,7 +37,7 @@ import numpy as np
 
 from uvms_gym import policies
 from uvms_gym.evaluation import Episode, run_episodes, summarize
-from uvms_gym.train import COMPARE_SEED
+from uvms_gym.train import COMPARE_SEED, SPREAD_KEYS
 
 #: Task settings that shape only the reward (and the success test): a policy trained with
 #: other values is still compared under the common ones, so that returns are comparable.
@@ -59,10 +59,10 @@ REWARD_KEYS = frozenset(
     }
 )
 
-#: Task settings that shape only training: the reward's, and the spread of the start
-#: joint angles (a wider spread in training puts more starts near a limit). Every policy is
+#: Task settings that shape only training: the reward's, and the spread of the training
+#: episodes (`uvms_gym.train.SPREAD_KEYS`: wider starts, heavier objects). Every policy is
 #: compared on the common task.
-TRAINING_KEYS = REWARD_KEYS | {"start_joint_fraction"}
+TRAINING_KEYS = REWARD_KEYS | SPREAD_KEYS
 
 #: Bootstrap resamples and the seed of their generator.
 RESAMPLES = 10_000

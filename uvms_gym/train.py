@@ -54,6 +54,17 @@ MODES = ("torque", "residual", "nullspace")
 EVAL_SEED = 2**40
 COMPARE_SEED = 2**41
 
+#: Task settings that only widen the spread of the training episodes (more starts near a
+#: joint limit, more heavy objects). The held-out evaluations and ``compare`` run the
+#: common task without them, so that a run is selected and measured on the task it is
+#: for; the reward's settings are kept in the evaluations (they are the run's objective).
+SPREAD_KEYS = frozenset({"start_joint_fraction", "payload_range"})
+
+
+def target_task(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` without the training-only spread (`SPREAD_KEYS`)."""
+    return {k: v for k, v in env_kwargs.items() if k not in SPREAD_KEYS}
+
 
 def parse_value(text: str) -> Any:
     """A Python literal (number, bool, list, dict, None, quoted string) or the text itself."""
@@ -387,7 +398,10 @@ def train(args: argparse.Namespace) -> Path:
 
         def evaluate(self) -> dict[str, float]:
             episodes, _ = run_episodes(
-                _Sb3Policy(self.model, vecnorm), eval_seeds, env_kwargs, num_threads=args.threads
+                _Sb3Policy(self.model, vecnorm),
+                eval_seeds,
+                target_task(env_kwargs),
+                num_threads=args.threads,
             )
             s = summarize(episodes)
             # The best policy by held-out return (the objective, on the validation seeds;
