@@ -159,15 +159,6 @@ impl Default for Pose2 {
 }
 
 impl Pose2 {
-    /// A point of this frame (x, z, m) in the parent frame.
-    #[inline]
-    pub fn transform_point(&self, x: f64, z: f64) -> (f64, f64) {
-        (
-            self.r00 * x + self.r02 * z + self.px,
-            self.r20 * x + self.r22 * z + self.pz,
-        )
-    }
-
     pub fn identity() -> Self {
         Self {
             r00: 1.0,
@@ -323,15 +314,29 @@ pub(crate) fn update_with<const LOCAL: bool>(
     for (k, j) in model.joints.iter().enumerate() {
         // Rotation by q about ±y: in (x, z) coordinates [[c, s], [−s, c]] for +y.
         let (s, c) = trig(k);
-        let joint = Pose2 {
-            r00: c,
-            r02: s,
-            r20: -s,
-            r22: c,
-            px: 0.0,
-            pz: 0.0,
+        let local = if let Some((px, pz)) = j.origin_offset_xz {
+            // A joint origin without rotation (the usual case): the composition below with
+            // its products by 1 and 0 written out (the same values, up to the sign of a
+            // zero).
+            Pose2 {
+                r00: c,
+                r02: s,
+                r20: -s,
+                r22: c,
+                px,
+                pz,
+            }
+        } else {
+            let joint = Pose2 {
+                r00: c,
+                r02: s,
+                r20: -s,
+                r22: c,
+                px: 0.0,
+                pz: 0.0,
+            };
+            Pose2::of(&j.origin).compose(&joint)
         };
-        let local = Pose2::of(&j.origin).compose(&joint);
         let world = p[k].world.compose(&local);
         if LOCAL {
             p[k + 1].local = local;
@@ -600,16 +605,29 @@ pub(crate) fn rnea_two_velocity(
         b.acc = b.local.motion_to_child(&parent.acc) + s * qrdd;
         b.avel = b.local.motion_to_child(&parent.avel) + cross_motion(&(b.w - s * qrd), &(s * qd));
     }
+    let still_water = env.current.x == 0.0 && env.current.z == 0.0;
     for (i, (b, body)) in p.iter_mut().zip(model.bodies.iter()).enumerate() {
         let (v, w) = (b.vel, b.w);
-        let (cx, cz) = b.world.earth_to_body(env.current.x, env.current.z);
-        let vc = Vector3::new(cx, cz, 0.0);
-        let (vr, wr) = (v - vc, w - vc);
-        let added = block(&body.added_mass);
-        let mut f = block(&body.inertia) * (b.acc + b.avel)
-            + body_coriolis(&block(&body.inertia_rb), &v, &w)
-            + body_coriolis(&added, &vr, &wr)
-            + added * Vector3::new(v[2] * cz, -v[2] * cx, 0.0);
+        let inertia = block(&body.inertia);
+        let (mut f, vr, wr) = if still_water {
+            // K is linear in the inertia, and the relative twists are the twists: one K of
+            // the whole inertia (rigid body and added mass), as `body_bias` does.
+            (
+                inertia * (b.acc + b.avel) + body_coriolis(&inertia, &v, &w),
+                v,
+                w,
+            )
+        } else {
+            let (cx, cz) = b.world.earth_to_body(env.current.x, env.current.z);
+            let vc = Vector3::new(cx, cz, 0.0);
+            let (vr, wr) = (v - vc, w - vc);
+            let added = block(&body.added_mass);
+            let f = inertia * (b.acc + b.avel)
+                + body_coriolis(&block(&body.inertia_rb), &v, &w)
+                + body_coriolis(&added, &vr, &wr)
+                + added * Vector3::new(v[2] * cz, -v[2] * cx, 0.0);
+            (f, vr, wr)
+        };
         if i == 0 {
             for (k, &full) in PLANE.iter().enumerate() {
                 let d = model.linear_damping[full] + model.quadratic_damping[full] * vr[k].abs();

@@ -104,6 +104,9 @@ pub struct Joint {
     pub max_torque: f64,
     /// Viscous joint friction b ≥ 0 (torque −b q̇), N·m·s/rad.
     pub damping: f64,
+    /// Derived: the origin's x and z, m, when its rotation is exactly the identity (the
+    /// usual case), for the in-plane kinematics' shortcut; `None` otherwise.
+    pub(crate) origin_offset_xz: Option<(f64, f64)>,
 }
 
 /// The UVMS model. Cheap to clone; never mutated while simulating.
@@ -473,9 +476,12 @@ impl Model {
                 &key("axial_added_mass_coefficient"),
                 &[l.axial_added_mass_coefficient],
             )?;
+            let origin = Pose::from_xyz_rpy(l.joint_origin_xyz, l.joint_origin_rpy);
             joints.push(Joint {
                 name: l.name.clone(),
-                origin: Pose::from_xyz_rpy(l.joint_origin_xyz, l.joint_origin_rpy),
+                origin_offset_xz: (origin.rot == Matrix3::identity())
+                    .then_some((origin.pos.x, origin.pos.z)),
+                origin,
                 axis,
                 lower: l.joint_limits[0],
                 upper: l.joint_limits[1],

@@ -417,16 +417,15 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             let row = r.rows[a];
             twist[row] + r.task_gain * k.error[row]
         });
-        // J Jᵀ (symmetric: the lower triangle, mirrored).
+        // J Jᵀ as Σ_c j_c j_cᵀ over the columns j_c of J, whole columns at a time (exactly
+        // symmetric: entries (a, b) and (b, a) are the same products in the same order).
         let mut jjt = SMatrix::<f64, M, M>::zeros();
-        for a in 0..M {
-            for b in 0..=a {
-                let mut v = 0.0;
-                for c in 0..N {
-                    v += jt[(a, c)] * jt[(b, c)];
+        for c in 0..N {
+            let col = jt.column(c);
+            for b in 0..M {
+                for a in 0..M {
+                    jjt[(a, b)] += col[a] * col[b];
                 }
-                jjt[(a, b)] = v;
-                jjt[(b, a)] = v;
             }
         }
         // No damping while σ_min ≥ σ₀, i.e. while J Jᵀ − σ₀² I is positive definite (the

@@ -23,12 +23,14 @@ pub struct Planar {
     /// The y coordinate of the tool frame relative to the vehicle's (rotations about y do
     /// not change it).
     tip_y: f64,
-    /// Per body: mass / M and volume / V (M, V the model's totals; V = 0 gives zeros),
-    /// with the in-plane centres of gravity and buoyancy in the body frame.
-    mass_frac: [f64; planar::MAX_BODIES],
-    volume_frac: [f64; planar::MAX_BODIES],
-    com: [(f64, f64); planar::MAX_BODIES],
-    cob: [(f64, f64); planar::MAX_BODIES],
+    /// Per body k, with f_k = m_k / M and g_k = V_k / V (M, V the model's totals; V = 0
+    /// gives g = 0) and c_k, b_k its in-plane centres of gravity and buoyancy in its frame:
+    /// e_k = f_k c_k − g_k b_k (x, z) and w_k = f_k − g_k. Body k's share of
+    /// r_CG − r_CB is then R_k e_k + w_k p_k (one point per body, not two).
+    centre: [(f64, f64); planar::MAX_BODIES],
+    weight: [f64; planar::MAX_BODIES],
+    /// Σ_{k ≥ i} w_k, the weight of the subtree of body i.
+    subtree_weight: [f64; planar::MAX_BODIES],
     /// The y coordinate of r_CG − r_CB relative to the vehicle (a model constant).
     d_y: f64,
     buoyant: bool,
@@ -53,28 +55,31 @@ impl Planar {
         let m_tot: f64 = model.bodies.iter().map(|b| b.mass).sum();
         let v_tot: f64 = model.bodies.iter().map(|b| b.volume).sum();
         let buoyant = v_tot > 0.0;
-        let mut mass_frac = [0.0; planar::MAX_BODIES];
-        let mut volume_frac = [0.0; planar::MAX_BODIES];
-        let mut com = [(0.0, 0.0); planar::MAX_BODIES];
-        let mut cob = [(0.0, 0.0); planar::MAX_BODIES];
+        let mut centre = [(0.0, 0.0); planar::MAX_BODIES];
+        let mut weight = [0.0; planar::MAX_BODIES];
         let (mut gy, mut by) = (0.0, 0.0);
         for (k, (b, y)) in model.bodies.iter().zip(&body_y).enumerate() {
-            mass_frac[k] = b.mass / m_tot;
-            volume_frac[k] = if buoyant { b.volume / v_tot } else { 0.0 };
-            com[k] = (b.com.x, b.com.z);
-            cob[k] = (b.cob.x, b.cob.z);
-            gy += (y + b.com.y) * mass_frac[k];
-            by += (y + b.cob.y) * volume_frac[k];
+            let f = b.mass / m_tot;
+            let g = if buoyant { b.volume / v_tot } else { 0.0 };
+            centre[k] = (f * b.com.x - g * b.cob.x, f * b.com.z - g * b.cob.z);
+            weight[k] = f - g;
+            gy += (y + b.com.y) * f;
+            by += (y + b.cob.y) * g;
+        }
+        let mut subtree_weight = [0.0; planar::MAX_BODIES];
+        let mut sum = 0.0;
+        for k in (0..model.bodies.len()).rev() {
+            sum += weight[k];
+            subtree_weight[k] = sum;
         }
         Self {
             data: Data::new(model),
             trig: TrigCache::new(),
             tip: Pose2::of(&model.tip),
             tip_y: last + model.tip.pos.y,
-            mass_frac,
-            volume_frac,
-            com,
-            cob,
+            centre,
+            weight,
+            subtree_weight,
             // Without volume r_CB is the vehicle origin (y offset 0).
             d_y: gy - if buoyant { by } else { 0.0 },
             buoyant,
@@ -142,20 +147,23 @@ impl<const N: usize> Backend<N> for Planar {
             eo_y[1],
             eo_y[2],
         ];
-        // Centres of gravity and buoyancy (each body's mass and volume as fractions of the
-        // totals, so r_CG and r_CB need no division), and the centre Jacobian's columns
-        // from the sums over each joint's subtree: the same terms as the general
-        // `centre_jacobians`, in a different order of rounding.
+        // r_CG − r_CB as Σ_k (R_k e_k + w_k p_k) (each body's mass and volume as fractions
+        // of the totals, so no division), and the centre Jacobian's columns from the sums
+        // over each joint's subtree: the same terms as the general `centre_jacobians`, in
+        // a different order of rounding.
         // (N ≥ nb: the bodies are the joints and the vehicle; sized N, not MAX_BODIES, so
         // that no large array is zeroed per call.)
-        let mut pts = [(0.0, 0.0, 0.0, 0.0); N];
+        let mut pts = [(0.0, 0.0); N];
         let (mut dx, mut dz) = (0.0, 0.0);
         for (k, (s, p)) in bodies.iter().zip(pts.iter_mut()).enumerate().take(nb) {
-            let (gx, gz) = s.world.transform_point(self.com[k].0, self.com[k].1);
-            let (bx, bz) = s.world.transform_point(self.cob[k].0, self.cob[k].1);
-            *p = (gx, gz, bx, bz);
-            dx += gx * self.mass_frac[k] - bx * self.volume_frac[k];
-            dz += gz * self.mass_frac[k] - bz * self.volume_frac[k];
+            let (ex, ez) = self.centre[k];
+            let w = &s.world;
+            let wk = self.weight[k];
+            let x = w.r00 * ex + w.r02 * ez + wk * w.px;
+            let z = w.r20 * ex + w.r22 * ez + wk * w.pz;
+            *p = (x, z);
+            dx += x;
+            dz += z;
         }
         if !self.buoyant {
             dx -= pose.position.x;
@@ -174,14 +182,12 @@ impl<const N: usize> Backend<N> for Planar {
         out.jd[(0, 2)] = d.z;
         out.jd[(2, 2)] = -d.x;
         // Σ over the subtree of (m/M) p_G − (V/V_tot) p_B and of m/M − V/V_tot.
-        let (mut sx, mut sz, mut sw) = (0.0, 0.0, 0.0);
+        let (mut sx, mut sz) = (0.0, 0.0);
         for i in (1..nb).rev() {
             let w = &bodies[i].world;
-            let (gx, gz, bx, bz) = pts[i];
-            let (fm, fv) = (self.mass_frac[i], self.volume_frac[i]);
-            sx += gx * fm - bx * fv;
-            sz += gz * fm - bz * fv;
-            sw += fm - fv;
+            sx += pts[i].0;
+            sz += pts[i].1;
+            let sw = self.subtree_weight[i];
             let a = model.joints[i - 1].axis.y;
             let col = 3 + i - 1;
             // axis × (p − p_w) with axis = a e_y: a (Δz, ·, −Δx).
