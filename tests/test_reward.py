@@ -58,3 +58,28 @@ def test_no_policy_that_games_the_reward_beats_the_controller(mode):
     for policy in others:
         ret, _ = episode_returns(mode, policy)
         assert ret.mean() < base.mean(), f"{mode}/{policy}: {ret.mean():.1f} >= {base.mean():.1f}"
+
+
+def test_termination_cost_is_charged_on_the_terminating_step_only():
+    """Saturated torques drive the same seeded episodes to a termination; with a
+    termination cost the rewards are the same except that step's, which is less by the
+    cost."""
+    rewards = {}
+    for cost in (0.0, 7.5):
+        env = gym.make("UVMS-v0", termination_cost=cost)
+        env.reset(seed=SEED)
+        action = np.ones(env.action_space.shape, np.float32)
+        seen = []
+        for _ in range(500):
+            _, r, te, tr, _ = env.step(action)
+            seen.append((r, te))
+            if te or tr:
+                break
+        rewards[cost] = seen
+    free, charged = rewards[0.0], rewards[7.5]
+    assert len(free) == len(charged) and free[-1][1], "the saturated episode terminates"
+    for (a, _), (b, _) in zip(free[:-1], charged[:-1], strict=True):
+        assert a == b
+    assert charged[-1][0] == pytest.approx(free[-1][0] - 7.5, abs=1e-12)
+    with pytest.raises(ValueError, match="termination_cost"):
+        gym.make("UVMS-v0", termination_cost=-1.0)

@@ -53,6 +53,7 @@ REWARD_KEYS = frozenset(
         "attitude_scale",
         "jl_buffer",
         "rm_scale",
+        "termination_cost",
         "orientation_scale",
         "success_position",
         "success_orientation",

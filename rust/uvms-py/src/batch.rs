@@ -75,7 +75,7 @@ fn type_name(v: &Bound<'_, PyAny>) -> String {
 }
 
 /// Names of every task setting accepted as a keyword.
-pub const TASK_KEYS: [&str; 39] = [
+pub const TASK_KEYS: [&str; 40] = [
     "control_dt",
     "substeps",
     "episode_seconds",
@@ -103,6 +103,7 @@ pub const TASK_KEYS: [&str; 39] = [
     "attitude_scale",
     "jl_buffer",
     "rm_scale",
+    "termination_cost",
     "success_position",
     "success_orientation",
     "orientation_scale",
@@ -183,6 +184,7 @@ fn task_config(
             "attitude_scale" => c.attitude_scale = float(&key, &v)?,
             "jl_buffer" => c.jl_buffer = float(&key, &v)?,
             "rm_scale" => c.rm_scale = float(&key, &v)?,
+            "termination_cost" => c.termination_cost = float(&key, &v)?,
             "success_position" => c.success_position = float(&key, &v)?,
             "success_orientation" => c.success_orientation = float(&key, &v)?,
             "orientation_scale" => c.orientation_scale = float(&key, &v)?,

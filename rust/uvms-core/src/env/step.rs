@@ -277,6 +277,9 @@ pub(crate) fn step_env(
         .any(|(q, j)| *q < j.lower || *q > j.upper);
     *row.terminated =
         flags.diverged || flags.speed_exceeded || tip_error > cfg.max_tip_error || joints_out;
+    if *row.terminated {
+        *row.reward -= cfg.termination_cost;
+    }
     *row.truncated = !*row.terminated && env.slots.meta.steps >= cfg.max_steps();
     // Success: the episode ran to its time limit and ends with the tip at the goal.
     if *row.truncated

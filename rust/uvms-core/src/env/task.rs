@@ -94,6 +94,9 @@ pub struct TaskConfig {
     pub jl_buffer: f64,
     /// s_rm, m²: the restoring-moment term's scale (½ (5 cm)²).
     pub rm_scale: f64,
+    /// Subtracted from the reward of a step that terminates the episode (default 0: a
+    /// termination then costs only the rewards it forfeits).
+    pub termination_cost: f64,
     /// Success: the episode runs to its time limit and ends with the tip within this
     /// distance (m) and rotation (rad) of the goal.
     pub success_position: f64,
@@ -158,6 +161,7 @@ impl Default for TaskConfig {
             attitude_scale: 10.0 * deg,
             jl_buffer: 0.8,
             rm_scale: 1.25e-3,
+            termination_cost: 0.0,
             success_position: 0.01,
             success_orientation: 2.0 * deg,
             orientation_scale: 0.3,
@@ -327,6 +331,7 @@ impl TaskConfig {
         within("attitude_scale", self.attitude_scale, 0.0, 1e3, false)?;
         fraction("jl_buffer", self.jl_buffer)?;
         within("rm_scale", self.rm_scale, 0.0, 1e6, false)?;
+        within("termination_cost", self.termination_cost, 0.0, 1e6, true)?;
         within("success_position", self.success_position, 0.0, 1e4, false)?;
         within(
             "success_orientation",
