@@ -81,5 +81,17 @@ def test_termination_cost_is_charged_on_the_terminating_step_only():
     for (a, _), (b, _) in zip(free[:-1], charged[:-1], strict=True):
         assert a == b
     assert charged[-1][0] == pytest.approx(free[-1][0] - 7.5, abs=1e-12)
+    # The same in a vector env that resets in the same step: the charged reward survives
+    # the reset, once.
+    vec = {}
+    for cost in (0.0, 7.5):
+        env = gym.make_vec("UVMS-v0", num_envs=2, termination_cost=cost, autoreset_mode="SameStep")
+        env.reset(seed=SEED)
+        action = np.ones((2, *env.single_action_space.shape), np.float32)
+        vec[cost] = [env.step(action)[1:3] for _ in range(len(free))]
+    for (r0, te0), (r1, te1) in zip(vec[0.0], vec[7.5], strict=True):
+        np.testing.assert_array_equal(te0, te1)
+        np.testing.assert_allclose(r1, r0 - 7.5 * te0, rtol=0, atol=1e-12)
+    assert any(te.any() for _, te in vec[0.0]), "a vector env terminates too"
     with pytest.raises(ValueError, match="termination_cost"):
         gym.make("UVMS-v0", termination_cost=-1.0)

@@ -109,7 +109,8 @@ struct EncodedState {
 /// The version of [`EncodedState`]'s layout; bytes of another version are refused.
 /// 2: the fixed-size loop's task kinematics carry whether they need the attitude terms.
 /// 3: a line trajectory carries its turn's Rodrigues terms.
-const STATE_FORMAT: u32 = 3;
+/// 4: the in-plane backend carries one centre point and weight per body.
+const STATE_FORMAT: u32 = 4;
 /// The first bytes of an encoded state; then the FNV-1a hash of the body (8 bytes, little
 /// endian), then the body.
 const STATE_MAGIC: &[u8; 8] = b"uvmsstat";

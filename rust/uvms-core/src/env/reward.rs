@@ -74,8 +74,9 @@ pub fn joint_activation(q_j: f64, beta: f64) -> f64 {
 
 /// The reward terms of one step (`docs/env.md`, "Reward"): each w_i (1 − φ_i) / Σ w, with
 /// costs φ_i ∈ [0, 1] normalised by their scales, in the order track, energy, attitude,
-/// joint limits, restoring moment. Their sum, the reward, is in [0, 1]: every step of an
-/// episode earns something, so ending one early never pays.
+/// joint limits, restoring moment. Their sum, the reward, is in [0, 1] (less
+/// `termination_cost` on a terminating step): every step of an episode earns something, so
+/// ending one early never pays.
 ///
 /// * φ_track = ln(1 + track2/σ_t²) / ln(1 + e_max²/σ_t²) (clipped at 1), e_max the
 ///   termination distance `max_tip_error`: every halving of the error earns the same.
