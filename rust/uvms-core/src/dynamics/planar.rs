@@ -314,28 +314,19 @@ pub(crate) fn update_with<const LOCAL: bool>(
     for (k, j) in model.joints.iter().enumerate() {
         // Rotation by q about ±y: in (x, z) coordinates [[c, s], [−s, c]] for +y.
         let (s, c) = trig(k);
-        let local = if let Some((px, pz)) = j.origin_offset_xz {
-            // A joint origin without rotation (the usual case): the composition below with
-            // its products by 1 and 0 written out (the same values, up to the sign of a
-            // zero).
-            Pose2 {
-                r00: c,
-                r02: s,
-                r20: -s,
-                r22: c,
-                px,
-                pz,
-            }
-        } else {
-            let joint = Pose2 {
-                r00: c,
-                r02: s,
-                r20: -s,
-                r22: c,
-                px: 0.0,
-                pz: 0.0,
-            };
-            Pose2::of(&j.origin).compose(&joint)
+        let joint = Pose2 {
+            r00: c,
+            r02: s,
+            r20: -s,
+            r22: c,
+            px: 0.0,
+            pz: 0.0,
+        };
+        let local = match j.origin_offset_xz {
+            // A joint origin without rotation (the usual case): the composition with its
+            // products by 1 and 0 written out (the same values, up to the sign of a zero).
+            Some((px, pz)) => Pose2 { px, pz, ..joint },
+            None => Pose2::of(&j.origin).compose(&joint),
         };
         let world = p[k].world.compose(&local);
         if LOCAL {
@@ -609,20 +600,17 @@ pub(crate) fn rnea_two_velocity(
     for (i, (b, body)) in p.iter_mut().zip(model.bodies.iter()).enumerate() {
         let (v, w) = (b.vel, b.w);
         let inertia = block(&body.inertia);
+        let inertial = inertia * (b.acc + b.avel);
         let (mut f, vr, wr) = if still_water {
             // K is linear in the inertia, and the relative twists are the twists: one K of
             // the whole inertia (rigid body and added mass), as `body_bias` does.
-            (
-                inertia * (b.acc + b.avel) + body_coriolis(&inertia, &v, &w),
-                v,
-                w,
-            )
+            (inertial + body_coriolis(&inertia, &v, &w), v, w)
         } else {
             let (cx, cz) = b.world.earth_to_body(env.current.x, env.current.z);
             let vc = Vector3::new(cx, cz, 0.0);
             let (vr, wr) = (v - vc, w - vc);
             let added = block(&body.added_mass);
-            let f = inertia * (b.acc + b.avel)
+            let f = inertial
                 + body_coriolis(&block(&body.inertia_rb), &v, &w)
                 + body_coriolis(&added, &vr, &wr)
                 + added * Vector3::new(v[2] * cz, -v[2] * cx, 0.0);
