@@ -13,6 +13,7 @@ pub mod energy;
 pub mod env;
 pub mod error;
 pub mod integrate;
+pub mod lanes;
 pub mod linalg;
 pub mod model;
 pub mod paper;

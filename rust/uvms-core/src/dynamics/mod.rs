@@ -22,6 +22,7 @@
 pub mod data;
 pub mod kinematics;
 pub mod planar;
+pub mod planar_lanes;
 pub mod two_velocity;
 
 use crate::dynamics::data::Data;

@@ -33,8 +33,8 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 pub const PLANE: [usize; 3] = [0, 2, 4];
 
 /// Gauss–Legendre nodes and weights on [−1, 1] (as in [`crate::model::hydro`]).
-const GL_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
-const GL_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
+pub(crate) const GL_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
+pub(crate) const GL_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
 
 /// One body's in-plane scratch (see [`PlanarData`]).
 #[derive(serde::Serialize, serde::Deserialize, Clone, Copy, Debug, Default)]

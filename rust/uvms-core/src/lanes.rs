@@ -1,0 +1,253 @@
+//! Lanes across environments (issue 13): one value per environment of a group of
+//! [`LANES`] environments, so that the same operation runs on all of them at once.
+//!
+//! [`F64s`] is a plain `[f64; LANES]` whose operations are element loops marked
+//! `#[inline(always)]`. Called inside [`dispatch`], which runs its closure in a function
+//! compiled for the best instruction set of the machine (pulp's `Arch`: AVX-512, AVX2 +
+//! FMA, or baseline x86-64 / aarch64), the loops become vector instructions of that set.
+//! Every operation is the IEEE operation of each lane on its own: no fused multiply-add
+//! (Rust never contracts `a * b + c`), no reassociation and no operation across lanes, so
+//! a lane's result is the scalar code's bit for bit whatever the instruction set, the
+//! lane it sits in or the other lanes' values (see docs/architecture.md, "Lanes").
+
+use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
+
+/// Environments per lane group: 8 f64 fill one AVX-512 register (two AVX2 ones).
+pub const LANES: usize = 8;
+
+/// One f64 per lane.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(64))]
+pub struct F64s(pub [f64; LANES]);
+
+/// One flag per lane.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Mask(pub [bool; LANES]);
+
+impl Default for F64s {
+    fn default() -> Self {
+        Self::splat(0.0)
+    }
+}
+
+impl F64s {
+    /// The same value in every lane.
+    #[inline(always)]
+    pub fn splat(x: f64) -> Self {
+        Self([x; LANES])
+    }
+
+    /// Lane `l` from `f(l)`.
+    #[inline(always)]
+    pub fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+        Self(std::array::from_fn(f))
+    }
+
+    #[inline(always)]
+    fn map(self, f: impl Fn(f64) -> f64) -> Self {
+        Self(std::array::from_fn(|l| f(self.0[l])))
+    }
+
+    #[inline(always)]
+    fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        Self(std::array::from_fn(|l| f(self.0[l], o.0[l])))
+    }
+
+    #[inline(always)]
+    fn test(self, f: impl Fn(f64) -> bool) -> Mask {
+        Mask(std::array::from_fn(|l| f(self.0[l])))
+    }
+
+    #[inline(always)]
+    pub fn abs(self) -> Self {
+        self.map(f64::abs)
+    }
+
+    /// Lanes that are not finite (NaN or ±∞).
+    #[inline(always)]
+    pub fn not_finite(self) -> Mask {
+        self.test(|x| !x.is_finite())
+    }
+
+    /// Lanes that are NaN or ≤ 0 (a pivot that is not positive).
+    #[inline(always)]
+    pub fn not_positive(self) -> Mask {
+        self.test(|x| x.is_nan() || x <= 0.0)
+    }
+
+    #[inline(always)]
+    pub fn gt(self, o: Self) -> Mask {
+        Mask(std::array::from_fn(|l| self.0[l] > o.0[l]))
+    }
+
+    #[inline(always)]
+    pub fn lt(self, o: Self) -> Mask {
+        Mask(std::array::from_fn(|l| self.0[l] < o.0[l]))
+    }
+
+    #[inline(always)]
+    pub fn ne(self, o: Self) -> Mask {
+        Mask(std::array::from_fn(|l| self.0[l] != o.0[l]))
+    }
+
+    /// `a` where `m` is set, else `b`, lane by lane.
+    #[inline(always)]
+    pub fn select(m: Mask, a: Self, b: Self) -> Self {
+        Self(std::array::from_fn(
+            |l| if m.0[l] { a.0[l] } else { b.0[l] },
+        ))
+    }
+}
+
+impl Mask {
+    #[inline(always)]
+    pub fn any(self) -> bool {
+        self.0.iter().any(|&b| b)
+    }
+}
+
+impl std::ops::BitOr for Mask {
+    type Output = Mask;
+    #[inline(always)]
+    fn bitor(self, o: Mask) -> Mask {
+        Mask(std::array::from_fn(|l| self.0[l] | o.0[l]))
+    }
+}
+
+impl std::ops::BitAnd for Mask {
+    type Output = Mask;
+    #[inline(always)]
+    fn bitand(self, o: Mask) -> Mask {
+        Mask(std::array::from_fn(|l| self.0[l] & o.0[l]))
+    }
+}
+
+macro_rules! binary {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for F64s {
+            type Output = F64s;
+            #[inline(always)]
+            fn $f(self, o: F64s) -> F64s {
+                self.zip(o, |a, b| a $op b)
+            }
+        }
+        impl $tr<f64> for F64s {
+            type Output = F64s;
+            #[inline(always)]
+            fn $f(self, o: f64) -> F64s {
+                self.map(|a| a $op o)
+            }
+        }
+        impl $tr<F64s> for f64 {
+            type Output = F64s;
+            #[inline(always)]
+            fn $f(self, o: F64s) -> F64s {
+                o.map(|b| self $op b)
+            }
+        }
+    };
+}
+
+binary!(Add, add, +);
+binary!(Sub, sub, -);
+binary!(Mul, mul, *);
+binary!(Div, div, /);
+
+impl AddAssign for F64s {
+    #[inline(always)]
+    fn add_assign(&mut self, o: F64s) {
+        *self = *self + o;
+    }
+}
+
+impl SubAssign for F64s {
+    #[inline(always)]
+    fn sub_assign(&mut self, o: F64s) {
+        *self = *self - o;
+    }
+}
+
+impl Neg for F64s {
+    type Output = F64s;
+    #[inline(always)]
+    fn neg(self) -> F64s {
+        self.map(|a| -a)
+    }
+}
+
+/// Run `op` compiled for the best instruction set this CPU has (pulp's runtime dispatch).
+///
+/// `op` is a [`pulp::WithSimd`] whose `with_simd` is `#[inline(always)]`, as is
+/// everything it calls: only code inlined into the dispatched function is compiled for the
+/// instruction set. (A closure is a `WithSimd` too, but its body is a function of its own
+/// that is not inlined there, so it runs as baseline code whatever the machine.)
+#[inline(always)]
+pub fn dispatch<Op: pulp::WithSimd>(op: Op) -> Op::Output {
+    pulp::Arch::new().dispatch(op)
+}
+
+/// The instruction set [`dispatch`] runs on this machine: "avx512", "avx2" or "scalar".
+pub fn instruction_set() -> &'static str {
+    match pulp::Arch::new() {
+        #[cfg(target_arch = "x86_64")]
+        pulp::Arch::V4(_) => "avx512",
+        #[cfg(target_arch = "x86_64")]
+        pulp::Arch::V3(_) => "avx2",
+        _ => "scalar",
+    }
+}
+
+/// The instruction sets [`dispatch_as`] can run on this machine, best first.
+pub fn instruction_sets() -> Vec<&'static str> {
+    let mut out = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        if pulp::x86::V4::try_new().is_some() {
+            out.push("avx512");
+        }
+        if pulp::x86::V3::try_new().is_some() {
+            out.push("avx2");
+        }
+    }
+    out.push("scalar");
+    out
+}
+
+/// [`dispatch`] on a named instruction set (one of [`instruction_sets`]), for tests and
+/// benchmarks that compare them; `None` if this machine lacks it or the name is unknown.
+#[inline(always)]
+pub fn dispatch_as<Op: pulp::WithSimd>(isa: &str, op: Op) -> Option<Op::Output> {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        "avx512" => pulp::x86::V4::try_new().map(|s| pulp::Simd::vectorize(s, op)),
+        #[cfg(target_arch = "x86_64")]
+        "avx2" => pulp::x86::V3::try_new().map(|s| pulp::Simd::vectorize(s, op)),
+        "scalar" => Some(pulp::Simd::vectorize(pulp::Scalar::new(), op)),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn operations_are_the_scalar_ones_lane_by_lane() {
+        let a = F64s::from_fn(|l| (l as f64 - 3.5) * 0.37);
+        let b = F64s::from_fn(|l| 1.0 / (l as f64 + 0.25));
+        for isa in instruction_sets() {
+            let got = dispatch_as(isa, || {
+                (a * b + a / b - (-a).abs(), F64s::select(a.gt(b), a, b))
+            })
+            .unwrap();
+            for l in 0..LANES {
+                let (x, y) = (a.0[l], b.0[l]);
+                assert_eq!(
+                    got.0 .0[l].to_bits(),
+                    (x * y + x / y - (-x).abs()).to_bits()
+                );
+                assert_eq!(got.1 .0[l], if x > y { x } else { y });
+            }
+        }
+    }
+}
