@@ -52,15 +52,15 @@ impl std::str::FromStr for Integrator {
 }
 
 #[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
-struct Deriv {
-    pos: Vector3<f64>,
-    att: Vector4<f64>,
-    q: DVector<f64>,
-    zeta: DVector<f64>,
+pub(crate) struct Deriv {
+    pub(crate) pos: Vector3<f64>,
+    pub(crate) att: Vector4<f64>,
+    pub(crate) q: DVector<f64>,
+    pub(crate) zeta: DVector<f64>,
 }
 
 impl Deriv {
-    fn new(model: &Model) -> Self {
+    pub(crate) fn new(model: &Model) -> Self {
         Self {
             pos: Vector3::zeros(),
             att: Vector4::zeros(),
@@ -91,7 +91,7 @@ impl Stepper {
     }
 
     /// Time derivative of `s` under constant generalised force `tau` into `k[idx]`.
-    fn derivative(
+    pub(crate) fn derivative(
         model: &Model,
         planar_model: bool,
         data: &mut Data,

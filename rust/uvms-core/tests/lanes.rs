@@ -227,3 +227,86 @@ fn packing_refuses_what_the_kernel_does_not_cover() {
     let all6: Vec<Model> = (0..LANES).map(|_| six.clone()).collect();
     assert!(LaneModel::pack(refs(&all6)).is_none(), "not planar");
 }
+
+/// A random state of `model` for lane `lane`: a pure pitch, except in lane 5 (a small roll:
+/// the scalar stepper then takes the spatial algorithms, and so must the lane stepper).
+fn random_state(model: &Model, rng: &mut Rng, lane: usize) -> uvms_core::State {
+    let input = random_input(model, rng, lane);
+    let roll = if lane == 5 { 0.01 } else { 0.0 };
+    let mut s = uvms_core::State::zeros(model);
+    s.position = input.pos;
+    s.attitude = UnitQuaternion::from_euler_angles(roll, input.pitch, 0.0);
+    s.q.copy_from_slice(&input.q);
+    s.zeta.copy_from_slice(&input.zeta);
+    s
+}
+
+#[test]
+fn the_lane_stepper_equals_the_scalar_stepper_bit_for_bit() {
+    use uvms_core::lanes::stepper::LaneStepper;
+    use uvms_core::{Integrator, Stepper};
+    let mut rng = Rng(23);
+    for trial in 0..12 {
+        let base = if trial == 0 {
+            Model::preset("paper-planar").unwrap()
+        } else {
+            random_structure(&mut rng)
+        };
+        let models = lane_models(&base, &mut rng);
+        let mut states: Vec<_> = (0..LANES)
+            .map(|l| random_state(&models[l], &mut rng, l))
+            .collect();
+        let taus: Vec<Vec<f64>> = (0..LANES)
+            .map(|_| {
+                (0..base.ndof())
+                    .map(|_| rng.uniform(-300.0, 300.0))
+                    .collect()
+            })
+            .collect();
+        if trial == 3 {
+            states[2].zeta[0] = f64::NAN; // a failing lane
+        }
+        let (dt, substeps) = (0.02, 2);
+        let want: Vec<_> = (0..LANES)
+            .map(|l| {
+                let mut s = states[l].clone();
+                let mut st = Stepper::new(&models[l]);
+                let r = st.advance(&models[l], &mut s, &taus[l], dt, substeps, Integrator::Rk4);
+                (s, r.is_err())
+            })
+            .collect();
+        let lm = LaneModel::pack(refs(&models)).unwrap();
+        for isa in lanes::instruction_sets() {
+            let mut st = LaneStepper::new(&models[0], &lm).on_instruction_set(isa);
+            let mut got = states.clone();
+            let failed = {
+                let mut it = got.iter_mut();
+                let ss: [&mut uvms_core::State; LANES] =
+                    std::array::from_fn(|_| it.next().unwrap());
+                let ts: [&[f64]; LANES] = std::array::from_fn(|l| taus[l].as_slice());
+                st.advance(refs(&models), &lm, ss, ts, dt, substeps)
+            };
+            for l in 0..LANES {
+                let (w, w_failed) = &want[l];
+                assert_eq!(
+                    failed.0[l], *w_failed,
+                    "trial {trial} lane {l} on {isa}: failure flag"
+                );
+                assert_eq!(*w_failed, trial == 3 && l == 2, "trial {trial} lane {l}");
+                if *w_failed {
+                    continue;
+                }
+                let bits = |s: &uvms_core::State| {
+                    s.position
+                        .iter()
+                        .chain(s.attitude.coords.iter())
+                        .chain(s.q.iter())
+                        .chain(s.zeta.iter())
+                        .map(|x| x.to_bits())
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&got[l]), bits(w), "trial {trial} lane {l} on {isa}");
+            }
+        }
+    }
+}

@@ -10,6 +10,8 @@
 //! a lane's result is the scalar code's bit for bit whatever the instruction set, the
 //! lane it sits in or the other lanes' values (see docs/architecture.md, "Lanes").
 
+pub mod stepper;
+
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
 /// Environments per lane group: 8 f64 fill one AVX-512 register (two AVX2 ones).
