@@ -1,8 +1,9 @@
 //! Batch stepping from Rust alone, for profiling and thread-scaling checks:
 //! `cargo run --release --example profile_batch -- [substeps] [threads] [num_envs] [steps]
-//! [action_mode] [model]` (`steps` batched steps, default about 400,000 env steps in all;
-//! `action_mode` torque, residual or nullspace, default torque; `model` a preset name or
-//! TOML path, default `paper-planar`).
+//! [action_mode] [model] [lanes]` (`steps` batched steps, default about 400,000 env steps
+//! in all; `action_mode` torque, residual or nullspace, default torque; `model` a preset
+//! name or TOML path, default `paper-planar`; `lanes` on or off, default on: torque-mode
+//! lane groups, `Batch::set_lanes`).
 use uvms_core::batch::{Autoreset, Batch};
 use uvms_core::env::{ActionMode, TaskConfig};
 use uvms_core::Model;
@@ -31,10 +32,17 @@ fn main() {
         .or_else(|_| Model::from_toml_file(std::path::Path::new(&name)))
         .unwrap();
     let mut b = Batch::new(model, cfg, n, threads, Autoreset::NextStep).unwrap();
+    let lanes = std::env::args().nth(7).is_none_or(|s| s != "off");
+    b.set_lanes(lanes);
     let steps = arg(4, (400_000 / n).max(20));
     let secs = b.bench(steps);
     println!(
-        "{:.0} env steps/s ({threads} threads, substeps {substeps}, N = {n})",
-        n as f64 * steps as f64 / secs
+        "{:.0} env steps/s ({threads} threads, substeps {substeps}, N = {n}, lanes {})",
+        n as f64 * steps as f64 / secs,
+        if lanes {
+            uvms_core::lanes::instruction_set()
+        } else {
+            "off"
+        }
     );
 }

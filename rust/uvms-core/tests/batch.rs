@@ -270,3 +270,149 @@ fn an_encoded_state_continues_bit_identically_in_a_new_batch() {
         }
     }
 }
+
+/// The paper's arm with a feather-light fourth link on a 1000 N m motor: full torque on
+/// it blows RK4 up at 20 ms (as in `tests/test_env.py`).
+fn fragile() -> Model {
+    let text = Model::preset("paper-planar").unwrap().to_toml();
+    let cut = text.find("[[thrusters]]").unwrap();
+    let link = r#"
+[[links]]
+name = "feather"
+joint_origin_xyz = [0.0, 0.0, 0.3]
+joint_axis = [0.0, 1.0, 0.0]
+joint_limits = [-3.0, 3.0]
+max_torque = 1000.0
+length = 0.05
+mass = 1e-4
+center_of_mass = [0.0, 0.0, 0.025]
+inertia = [[1e-9, 0.0, 0.0], [0.0, 1e-9, 0.0], [0.0, 0.0, 1e-10]]
+diameter = 0.001
+drag_coefficient = 0.0
+added_mass_coefficient = 0.0
+
+"#;
+    Model::from_toml_str(
+        &format!("{}{link}{}", &text[..cut], &text[cut..]),
+        "fragile",
+    )
+    .unwrap()
+}
+
+/// Every output of `steps` batched steps (observation, reward, flags and info of every
+/// environment, final rows included), as bits, with lane groups on or off. Every fifth
+/// environment drives its last joint at full torque.
+fn outputs(
+    model: &Model,
+    n: usize,
+    threads: usize,
+    steps: usize,
+    cfg: &TaskConfig,
+    lanes: bool,
+) -> Vec<Vec<u64>> {
+    let mut b = Batch::new(model.clone(), cfg.clone(), n, threads, Autoreset::SameStep).unwrap();
+    b.set_lanes(lanes);
+    let mut bufs = Bufs::new(&b);
+    let seeds: Vec<Option<u64>> = (0..n).map(|i| Some(500 + i as u64)).collect();
+    b.reset(&seeds, None, &mut bufs.obs, &mut bufs.info)
+        .unwrap();
+    let (na, od) = (b.action_dim(), b.obs_dim());
+    let mut trace = vec![Vec::new(); n];
+    for k in 0..steps {
+        let acts: Vec<f32> = (0..n)
+            .flat_map(|i| {
+                let mut a = action(i, k, na);
+                if i % 5 == 0 {
+                    a[na - 1] = 1.0;
+                }
+                a
+            })
+            .collect();
+        bufs.step(&mut b, &acts);
+        for (i, t) in trace.iter_mut().enumerate() {
+            let rows = [
+                &bufs.obs[i * od..(i + 1) * od],
+                &bufs.fobs[i * od..(i + 1) * od],
+            ];
+            t.extend(
+                rows.iter()
+                    .flat_map(|r| r.iter().map(|x| x.to_bits() as u64)),
+            );
+            t.extend(
+                bufs.info[i * NINFO..(i + 1) * NINFO]
+                    .iter()
+                    .map(|x| x.to_bits()),
+            );
+            t.extend(
+                bufs.finfo[i * NINFO..(i + 1) * NINFO]
+                    .iter()
+                    .map(|x| x.to_bits()),
+            );
+            t.push(bufs.reward[i].to_bits());
+            t.push(bufs.te[i] as u64 + 2 * bufs.tr[i] as u64 + 4 * bufs.ended[i] as u64);
+        }
+    }
+    trace
+}
+
+#[test]
+fn lane_groups_give_the_scalar_results_bit_for_bit() {
+    let diverged = uvms_core::env::INFO_FIELDS
+        .iter()
+        .position(|f| *f == "diverged")
+        .unwrap();
+    // Autoresets within the run, payloads, hydrodynamic variations and noise; on the paper's
+    // model, and on a fragile one where the full-torque environments diverge.
+    let cfg = TaskConfig {
+        episode_seconds: 0.3,
+        obs_noise: 0.01,
+        randomize_hydrodynamics: true,
+        payload_range: [0.0, 10.0],
+        action_mode: uvms_core::ActionMode::Torque,
+        ..TaskConfig::default()
+    };
+    // (No payload on the fragile link: it would steady it.)
+    let light = TaskConfig {
+        payload_range: [0.0, 0.0],
+        ..cfg.clone()
+    };
+    let paper = Model::preset("paper-planar").unwrap();
+    for (name, model, cfg) in [
+        ("paper-planar", paper, &cfg),
+        ("fragile", fragile(), &light),
+    ] {
+        let scalar = outputs(&model, 100, 1, 40, cfg, false);
+        if name == "fragile" {
+            let od = Batch::new(model.clone(), cfg.clone(), 1, 1, Autoreset::SameStep)
+                .unwrap()
+                .obs_dim();
+            let per_step = 2 * od + 2 * NINFO + 2;
+            let count = scalar
+                .iter()
+                .filter(|t| {
+                    t.chunks(per_step)
+                        // The terminal step's info is the final info (autoreset).
+                        .any(|s| f64::from_bits(s[2 * od + NINFO + diverged]) != 0.0)
+                })
+                .count();
+            assert!(
+                count > 0 && count < 100,
+                "{count} environments diverged: the failure path is not exercised alone"
+            );
+        }
+        // 100 = 12 lane groups and 4 left over; 7 = none; with 2 threads the runs are
+        // split wherever the claims fall.
+        for (n, threads) in [(100, 1), (100, 2), (64, 2), (7, 1), (13, 2)] {
+            if threads > 1 && !cfg!(feature = "parallel") {
+                continue;
+            }
+            let laned = outputs(&model, n, threads, 40, cfg, true);
+            for i in 0..n {
+                assert!(
+                    laned[i] == scalar[i],
+                    "{name}: env {i} differs with lanes (n = {n}, threads = {threads})"
+                );
+            }
+        }
+    }
+}

@@ -63,6 +63,8 @@ pub struct Batch {
     obs_low: Vec<f32>,
     obs_high: Vec<f32>,
     power_scale: f64,
+    /// Whether torque-mode steps run in lane groups where they can ([`Batch::set_lanes`]).
+    lanes: bool,
 }
 
 /// A saved copy of a batch's state ([`Batch::state`]): every environment's physics,
@@ -273,7 +275,16 @@ impl Batch {
             obs_low,
             obs_high,
             power_scale,
+            lanes: true,
         })
+    }
+
+    /// Whether torque-mode steps run [`crate::lanes::LANES`] environments at once where
+    /// they can (planar models in still water; on by default). Every environment's result
+    /// is the same bit for bit either way: this switch exists for the tests that check so
+    /// and for benchmarks.
+    pub fn set_lanes(&mut self, on: bool) {
+        self.lanes = on;
     }
 
     pub fn num_envs(&self) -> usize {
@@ -531,6 +542,7 @@ impl Batch {
             obs_low: &self.obs_low,
             obs_high: &self.obs_high,
             power_scale: self.power_scale,
+            lanes: self.lanes,
         };
         let od = self.obs_dim;
         let (n, nd, na) = (self.nominal.njoints(), self.nominal.ndof(), self.action_dim);
@@ -609,6 +621,7 @@ impl Batch {
             obs_low: &self.obs_low,
             obs_high: &self.obs_high,
             power_scale: self.power_scale,
+            lanes: self.lanes,
         };
         let (nj, nd, nt) = (
             self.nominal.njoints(),

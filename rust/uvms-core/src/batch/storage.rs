@@ -12,6 +12,8 @@ use super::*;
 /// nt, observation od).
 pub(crate) type Dims = (usize, usize, usize, usize, usize);
 use crate::env::step::*;
+use crate::env::ActionMode;
+use crate::lanes::LANES;
 /// The per-environment arrays (structure of arrays).
 pub(crate) struct Arrays {
     pub(crate) models: Vec<Model>,
@@ -208,6 +210,11 @@ impl<'a> Chunk<'a> {
             .zip(o.final_obs.chunks_mut(od))
             .zip(o.final_info.chunks_mut(NINFO))
             .zip(o.ended.iter_mut());
+        // Torque-mode steps go by lane groups of consecutive environments where they can
+        // (`step_group`); the others, and a last group shorter than LANES, one by one.
+        let lanes = sh.lanes && sh.cfg.action_mode == ActionMode::Torque && w.lanes.is_some();
+        let mut group: [Option<Item<'_>>; LANES] = std::array::from_fn(|_| None);
+        let mut len = 0;
         for ((env, act), row) in envs.zip(self.actions.chunks(na)).zip(rows) {
             let mut env = env_mut(env);
             let (
@@ -224,8 +231,73 @@ impl<'a> Chunk<'a> {
                 final_info,
                 ended,
             };
-            step_env(sh, w, &mut env, act, &mut row);
+            if !lanes {
+                step_env(sh, w, &mut env, act, &mut row);
+                continue;
+            }
+            group[len] = Some((env, act, row));
+            len += 1;
+            if len == LANES {
+                step_group(sh, w, &mut group);
+                len = 0;
+            }
         }
+        for item in group[..len].iter_mut() {
+            let (env, act, row) = item.as_mut().expect("a queued environment");
+            step_env(sh, w, env, act, row);
+        }
+    }
+}
+
+/// One environment of a lane group: its view, action and output row.
+type Item<'a> = (EnvMut<'a>, &'a [f32], RowOut<'a>);
+
+/// Step the [`LANES`] environments of `group` (torque mode): the per-environment parts of
+/// the step (`begin_step`, `torque_command`, `torque_energy`, `finish_step`) as the scalar
+/// step runs them, each on its own lane worker, and the integration of all of them at once
+/// on lanes. A group with a pending reset or a model the lanes do not cover is stepped
+/// one by one instead. Either way each environment's result is the scalar one.
+fn step_group(sh: &Shared<'_>, w: &mut Worker, group: &mut [Option<Item<'_>>; LANES]) {
+    let mut items: [&mut Item<'_>; LANES] = {
+        let mut it = group.iter_mut();
+        std::array::from_fn(|_| it.next().and_then(Option::as_mut).expect("a full group"))
+    };
+    let cfg = sh.cfg;
+    let ls = w.lanes.as_mut().expect("lane scratch");
+    let ready = items.iter().all(|(env, ..)| !env.slots.meta.needs_reset)
+        && ls.model.refill(std::array::from_fn(|l| &*items[l].0.model));
+    if !ready {
+        for (env, act, row) in items {
+            step_env(sh, w, env, act, row);
+        }
+        return;
+    }
+    for ((env, act, row), lw) in items.iter_mut().zip(ls.workers.iter_mut()) {
+        let started = begin_step(sh, lw, env, act, row);
+        debug_assert!(started, "no reset is pending");
+        torque_command(lw, env.model, act, env.slots.thrust);
+    }
+    let failed = {
+        let mut it = ls.workers.iter_mut();
+        let parts: [(&mut crate::integrate::State, &[f64]); LANES] = std::array::from_fn(|_| {
+            let lw = it.next().expect("a lane worker");
+            (&mut lw.state, lw.tau.as_slice())
+        });
+        let [p0, p1, p2, p3, p4, p5, p6, p7] = parts;
+        let taus = [p0.1, p1.1, p2.1, p3.1, p4.1, p5.1, p6.1, p7.1];
+        let states = [p0.0, p1.0, p2.0, p3.0, p4.0, p5.0, p6.0, p7.0];
+        ls.stepper.advance(
+            std::array::from_fn(|l| &*items[l].0.model),
+            &ls.model,
+            states,
+            taus,
+            cfg.control_dt,
+            cfg.substeps,
+        )
+    };
+    for (l, ((env, _, row), lw)) in items.into_iter().zip(ls.workers.iter_mut()).enumerate() {
+        let energy = torque_energy(cfg, lw, env.model);
+        finish_step(sh, lw, env, row, !failed.0[l], energy);
     }
 }
 

@@ -142,7 +142,7 @@ fn cross_force(v: &V3, f: &V3) -> V3 {
 }
 
 /// One body's numbers per lane.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 struct LaneBodyParams {
     /// `block(&body.inertia)`.
     inertia: M3,
@@ -194,73 +194,99 @@ impl LaneModel {
     /// damping, the vehicle damping and the cylinders' drag coefficients.
     pub fn pack(models: [&Model; LANES]) -> Option<Self> {
         let m0 = models[0];
-        for m in models {
-            let same = m.bodies.len() == m0.bodies.len()
-                && m.env.rho == m0.env.rho
-                && m.env.g == m0.env.g
-                && m.joints.iter().zip(m0.joints.iter()).all(|(a, b)| {
-                    a.axis == b.axis
-                        && a.origin_offset_xz == b.origin_offset_xz
-                        && Pose2::of(&a.origin) == Pose2::of(&b.origin)
+        let mut lm = Self {
+            bodies: vec![LaneBodyParams::default(); m0.bodies.len()],
+            joints: m0
+                .joints
+                .iter()
+                .map(|j| LaneJoint {
+                    axis: j.axis.y,
+                    damping: ZERO,
+                    offset: j.origin_offset_xz,
+                    origin: Pose2::of(&j.origin),
                 })
-                && m.cylinders.iter().zip(m0.cylinders.iter()).all(|(a, b)| {
-                    a.dir == b.dir
-                        && a.length == b.length
-                        && a.diameter == b.diameter
-                        && a.skin_friction_coefficient == b.skin_friction_coefficient
-                });
-            let still = m.env.current.x == 0.0 && m.env.current.z == 0.0;
-            if !(planar::model_is_planar(m) && same && still) {
-                return None;
-            }
-        }
-        let lane = |f: &dyn Fn(&Model) -> f64| F64s::from_fn(|l| f(models[l]));
-        let bodies = (0..m0.bodies.len())
-            .map(|i| LaneBodyParams {
-                inertia: std::array::from_fn(|r| {
-                    std::array::from_fn(|c| lane(&|m| block(&m.bodies[i].inertia)[(r, c)]))
-                }),
-                mass: lane(&|m| m.bodies[i].mass),
-                volume: lane(&|m| m.bodies[i].volume),
-                com_x: lane(&|m| m.bodies[i].com.x),
-                com_z: lane(&|m| m.bodies[i].com.z),
-                cob_x: lane(&|m| m.bodies[i].cob.x),
-                cob_z: lane(&|m| m.bodies[i].cob.z),
-            })
-            .collect();
-        let joints = m0
-            .joints
-            .iter()
-            .enumerate()
-            .map(|(k, j)| LaneJoint {
-                axis: j.axis.y,
-                damping: lane(&|m| m.joints[k].damping),
-                offset: j.origin_offset_xz,
-                origin: Pose2::of(&j.origin),
-            })
-            .collect();
-        let cylinders = m0
-            .cylinders
-            .iter()
-            .enumerate()
-            .map(|(k, c)| LaneCylinder {
-                dir_x: c.dir.x,
-                dir_z: c.dir.z,
-                length: c.length,
-                diameter: c.diameter,
-                skin_friction: c.skin_friction_coefficient,
-                drag: lane(&|m| m.cylinders[k].drag_coefficient),
-            })
-            .collect();
-        Some(Self {
-            bodies,
-            joints,
-            cylinders,
-            linear_damping: std::array::from_fn(|k| lane(&|m| m.linear_damping[PLANE[k]])),
-            quadratic_damping: std::array::from_fn(|k| lane(&|m| m.quadratic_damping[PLANE[k]])),
+                .collect(),
+            cylinders: m0
+                .cylinders
+                .iter()
+                .map(|c| LaneCylinder {
+                    dir_x: c.dir.x,
+                    dir_z: c.dir.z,
+                    length: c.length,
+                    diameter: c.diameter,
+                    skin_friction: c.skin_friction_coefficient,
+                    drag: ZERO,
+                })
+                .collect(),
+            linear_damping: [ZERO; 3],
+            quadratic_damping: [ZERO; 3],
             rho: m0.env.rho,
             g: m0.env.g,
-        })
+        };
+        lm.refill(models).then_some(lm)
+    }
+
+    /// Pack `models` into this group's storage (no allocation): `false` (and this group's
+    /// numbers not meaningful) unless each is planar, in still water, and of this group's
+    /// structure, as [`Self::pack`] asks.
+    pub fn refill(&mut self, models: [&Model; LANES]) -> bool {
+        for m in models {
+            let joint = |(a, b): (&crate::model::Joint, &LaneJoint)| {
+                a.axis.x == 0.0
+                    && a.axis.z == 0.0
+                    && a.axis.y == b.axis
+                    && a.origin_offset_xz == b.offset
+                    && Pose2::of(&a.origin) == b.origin
+            };
+            let cylinder = |(a, b): (&crate::model::hydro::Cylinder, &LaneCylinder)| {
+                a.dir.x == b.dir_x
+                    && a.dir.z == b.dir_z
+                    && a.length == b.length
+                    && a.diameter == b.diameter
+                    && a.skin_friction_coefficient == b.skin_friction
+            };
+            let same = m.bodies.len() == self.bodies.len()
+                && m.joints.len() == self.joints.len()
+                && m.cylinders.len() == self.cylinders.len()
+                && m.env.rho == self.rho
+                && m.env.g == self.g
+                && m.joints.iter().zip(self.joints.iter()).all(joint)
+                && m.cylinders.iter().zip(self.cylinders.iter()).all(cylinder);
+            let still = m.env.current.x == 0.0 && m.env.current.z == 0.0;
+            if !(same && still && planar::model_is_planar(m)) {
+                return false;
+            }
+        }
+        for (i, b) in self.bodies.iter_mut().enumerate() {
+            for (l, m) in models.iter().enumerate() {
+                let body = &m.bodies[i];
+                let inertia = block(&body.inertia);
+                for (r, row) in b.inertia.iter_mut().enumerate() {
+                    for (c, x) in row.iter_mut().enumerate() {
+                        x.0[l] = inertia[(r, c)];
+                    }
+                }
+                b.mass.0[l] = body.mass;
+                b.volume.0[l] = body.volume;
+                b.com_x.0[l] = body.com.x;
+                b.com_z.0[l] = body.com.z;
+                b.cob_x.0[l] = body.cob.x;
+                b.cob_z.0[l] = body.cob.z;
+            }
+        }
+        for (l, m) in models.iter().enumerate() {
+            for (j, mj) in self.joints.iter_mut().zip(m.joints.iter()) {
+                j.damping.0[l] = mj.damping;
+            }
+            for (c, mc) in self.cylinders.iter_mut().zip(m.cylinders.iter()) {
+                c.drag.0[l] = mc.drag_coefficient;
+            }
+            for (k, &full) in PLANE.iter().enumerate() {
+                self.linear_damping[k].0[l] = m.linear_damping[full];
+                self.quadratic_damping[k].0[l] = m.quadratic_damping[full];
+            }
+        }
+        true
     }
 
     /// Bodies (vehicle and links).

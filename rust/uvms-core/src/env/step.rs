@@ -10,9 +10,11 @@
 use crate::control::trajectory::{rotation_vector, TimeScaling, TipTarget, TipTrajectory};
 use crate::control::Controller;
 use crate::dynamics::kinematics;
+use crate::dynamics::planar_lanes::LaneModel;
 use crate::energy::EnergyMeter;
 use crate::env::{self, ActionMode, Autoreset, TaskConfig};
 use crate::integrate::{Integrator, State, Stepper};
+use crate::lanes::{stepper::LaneStepper, LANES};
 use crate::model::{Model, Variation};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand_pcg::Pcg64Mcg;
@@ -48,6 +50,9 @@ pub(crate) struct Shared<'a> {
     pub(crate) obs_high: &'a [f32],
     /// P_s of the energy term, W ([`TaskConfig::power_scale`] or the model's default).
     pub(crate) power_scale: f64,
+    /// Whether torque-mode steps may run in lane groups ([`crate::lanes`]; the results
+    /// are the same bit for bit either way).
+    pub(crate) lanes: bool,
 }
 
 /// Per-thread scratch: stepping allocates nothing.
@@ -61,10 +66,34 @@ pub(crate) struct Worker {
     pub(crate) qdot0: Vec<f64>,
     /// The environment's action of the step before (clipped), for the null-space hold.
     pub(crate) last_action: Vec<f64>,
+    /// Lane groups of torque-mode steps (planar models; see [`crate::lanes`]).
+    pub(crate) lanes: Option<Box<LaneScratch>>,
+}
+
+/// A worker's scratch for stepping [`LANES`] environments at once: one scalar worker per
+/// lane (for the parts of a step that stay per environment), the lane stepper and the
+/// lane group's packed models.
+pub(crate) struct LaneScratch {
+    pub(crate) workers: Vec<Worker>,
+    pub(crate) stepper: LaneStepper,
+    pub(crate) model: LaneModel,
 }
 
 impl Worker {
+    /// Scratch for `model`'s environments, with lane scratch where `model` is planar.
     pub(crate) fn new(model: &Model) -> Self {
+        let mut w = Self::scalar(model);
+        w.lanes = LaneModel::pack([model; LANES]).map(|lm| {
+            Box::new(LaneScratch {
+                workers: (0..LANES).map(|_| Self::scalar(model)).collect(),
+                stepper: LaneStepper::new(model, &lm),
+                model: lm,
+            })
+        });
+        w
+    }
+
+    fn scalar(model: &Model) -> Self {
         Self {
             stepper: Stepper::new(model),
             state: State::zeros(model),
@@ -74,6 +103,7 @@ impl Worker {
             tau_v: vec![0.0; model.nfree_vehicle()],
             qdot0: vec![0.0; model.njoints()],
             last_action: vec![0.0; model.ndof().max(model.thrusters.len() + model.njoints())],
+            lanes: None,
         }
     }
 }
@@ -192,6 +222,30 @@ pub(crate) fn step_env(
     act: &[f32],
     row: &mut RowOut<'_>,
 ) {
+    if !begin_step(sh, w, env, act, row) {
+        return;
+    }
+    let cfg = sh.cfg;
+    let model: &Model = &*env.model;
+    let line = env.slots.meta.line;
+    let (integrated, energy) = match env.slots.controller.as_mut() {
+        Some(cl) if cfg.action_mode != ActionMode::Torque => {
+            controlled_step(sh, w, model, cl.as_mut(), &line, act, env.slots.thrust)
+        }
+        _ => torque_step(cfg, w, model, act, env.slots.thrust),
+    };
+    finish_step(sh, w, env, row, integrated, energy);
+}
+
+/// The start of a step: a pending reset instead (the row is written and `false` returned),
+/// or the state loaded into `w`, its backup taken and the clipped action recorded.
+pub(crate) fn begin_step(
+    sh: &Shared<'_>,
+    w: &mut Worker,
+    env: &mut EnvMut<'_>,
+    act: &[f32],
+    row: &mut RowOut<'_>,
+) -> bool {
     let cfg = sh.cfg;
     *row.ended = false;
     if env.slots.meta.needs_reset {
@@ -209,7 +263,7 @@ pub(crate) fn step_env(
         sanitize(row.obs, row.info, row.reward);
         *row.terminated = false;
         *row.truncated = false;
-        return;
+        return false;
     }
     load(w, &env.slots);
     let na = env.slots.prev_action.len();
@@ -218,21 +272,28 @@ pub(crate) fn step_env(
         *p = (*a as f64).clamp(-1.0, 1.0);
     }
     w.backup.copy_from(&w.state);
-    let model: &Model = &*env.model;
-    let line = env.slots.meta.line;
-    let (integrated, energy) = match env.slots.controller.as_mut() {
-        Some(cl) if cfg.action_mode != ActionMode::Torque => {
-            controlled_step(sh, w, model, cl.as_mut(), &line, act, env.slots.thrust)
+    true
+}
+
+/// The end of a step whose integration (in `w.state`) succeeded or not (`integrated`) with
+/// actuator energy `energy`: the torque mode's SMC reference kept in step, divergence and
+/// speed checks, the stored state, observation, reward, termination and autoreset.
+pub(crate) fn finish_step(
+    sh: &Shared<'_>,
+    w: &mut Worker,
+    env: &mut EnvMut<'_>,
+    row: &mut RowOut<'_>,
+    integrated: bool,
+    energy: Energy,
+) {
+    let cfg = sh.cfg;
+    if cfg.action_mode == ActionMode::Torque && integrated {
+        if let Some(cl) = env.slots.controller.as_mut() {
+            // Keep the SMC policy's reference in step with the plant.
+            let line = env.slots.meta.line;
+            let _ = cl.advance_reference(sh.nominal, &line, cfg.control_dt);
         }
-        cl => {
-            let r = torque_step(cfg, w, model, act, env.slots.thrust);
-            if let (Some(cl), true) = (cl, r.0) {
-                // Keep the SMC policy's reference in step with the plant.
-                let _ = cl.advance_reference(sh.nominal, &line, cfg.control_dt);
-            }
-            r
-        }
-    };
+    }
     // A numerical failure keeps the last finite state; a speed beyond the limit is real
     // motion: the state is kept and the episode ends.
     let integrated = integrated && w.state.is_finite();
@@ -343,6 +404,24 @@ pub(crate) fn torque_step(
     act: &[f32],
     thrust_out: &mut [f64],
 ) -> (bool, Energy) {
+    torque_command(w, model, act, thrust_out);
+    let ok = w
+        .stepper
+        .advance(
+            model,
+            &mut w.state,
+            &w.tau,
+            cfg.control_dt,
+            cfg.substeps,
+            Integrator::Rk4,
+        )
+        .is_ok();
+    (ok, torque_energy(cfg, w, model))
+}
+
+/// `torque` mode before the integration: the generalised force of the action into
+/// `w.tau`, the thrusts into `thrust_out`, and q̇ at the start into `w.qdot0`.
+pub(crate) fn torque_command(w: &mut Worker, model: &Model, act: &[f32], thrust_out: &mut [f64]) {
     let nf = model.nfree_vehicle();
     let Worker {
         thrust,
@@ -356,17 +435,11 @@ pub(crate) fn torque_step(
     tau[..nf].copy_from_slice(tau_v);
     thrust_out.copy_from_slice(thrust);
     qdot0.copy_from_slice(&w.state.zeta.as_slice()[nf..]);
-    let ok = w
-        .stepper
-        .advance(
-            model,
-            &mut w.state,
-            &w.tau,
-            cfg.control_dt,
-            cfg.substeps,
-            Integrator::Rk4,
-        )
-        .is_ok();
+}
+
+/// `torque` mode after the integration: the actuator energy of the step.
+pub(crate) fn torque_energy(cfg: &TaskConfig, w: &Worker, model: &Model) -> Energy {
+    let nf = model.nfree_vehicle();
     let mut meter = EnergyMeter::default();
     let qdot1 = &w.state.zeta.as_slice()[nf..];
     meter.accumulate(
@@ -377,7 +450,7 @@ pub(crate) fn torque_step(
         qdot1,
         cfg.control_dt,
     );
-    (ok, Energy::of(&meter))
+    Energy::of(&meter)
 }
 
 /// `residual` / `nullspace` modes: the paper's controller runs `inner_steps` periods of
