@@ -312,6 +312,7 @@ fn outputs(
 ) -> Vec<Vec<u64>> {
     let mut b = Batch::new(model.clone(), cfg.clone(), n, threads, Autoreset::SameStep).unwrap();
     b.set_lanes(lanes);
+    let groups_before = b.lane_groups();
     let mut bufs = Bufs::new(&b);
     let seeds: Vec<Option<u64>> = (0..n).map(|i| Some(500 + i as u64)).collect();
     b.reset(&seeds, None, &mut bufs.obs, &mut bufs.info)
@@ -352,6 +353,17 @@ fn outputs(
             t.push(bufs.te[i] as u64 + 2 * bufs.tr[i] as u64 + 4 * bufs.ended[i] as u64);
         }
     }
+    // The lane path ran where it can: every step of a batch of at least one group forms
+    // groups (claims are whole groups), none without lanes.
+    let groups = b.lane_groups() - groups_before;
+    if lanes && n >= 8 {
+        assert!(
+            groups >= steps as u64,
+            "{groups} lane groups in {steps} steps (n = {n})"
+        );
+    } else {
+        assert_eq!(groups, 0);
+    }
     trace
 }
 
@@ -376,10 +388,16 @@ fn lane_groups_give_the_scalar_results_bit_for_bit() {
         payload_range: [0.0, 0.0],
         ..cfg.clone()
     };
+    // The torque-mode SMC policy's reference is kept in step after each integration.
+    let smc = TaskConfig {
+        controller: true,
+        ..cfg.clone()
+    };
     let paper = Model::preset("paper-planar").unwrap();
     for (name, model, cfg) in [
-        ("paper-planar", paper, &cfg),
+        ("paper-planar", paper.clone(), &cfg),
         ("fragile", fragile(), &light),
+        ("with the SMC's reference", paper, &smc),
     ] {
         let scalar = outputs(&model, 100, 1, 40, cfg, false);
         if name == "fragile" {

@@ -65,6 +65,7 @@ pub struct Batch {
     power_scale: f64,
     /// Whether torque-mode steps run in lane groups where they can ([`Batch::set_lanes`]).
     lanes: bool,
+    lane_groups: std::sync::atomic::AtomicU64,
 }
 
 /// A saved copy of a batch's state ([`Batch::state`]): every environment's physics,
@@ -276,7 +277,14 @@ impl Batch {
             obs_high,
             power_scale,
             lanes: true,
+            lane_groups: std::sync::atomic::AtomicU64::new(0),
         })
+    }
+
+    /// How many lane groups of [`crate::lanes::LANES`] environments this batch has stepped
+    /// (each environment of a group counts once per step): a check that the lanes run.
+    pub fn lane_groups(&self) -> u64 {
+        self.lane_groups.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// Whether torque-mode steps run [`crate::lanes::LANES`] environments at once where
@@ -543,6 +551,7 @@ impl Batch {
             obs_high: &self.obs_high,
             power_scale: self.power_scale,
             lanes: self.lanes,
+            lane_groups: &self.lane_groups,
         };
         let od = self.obs_dim;
         let (n, nd, na) = (self.nominal.njoints(), self.nominal.ndof(), self.action_dim);
@@ -622,6 +631,7 @@ impl Batch {
             obs_high: &self.obs_high,
             power_scale: self.power_scale,
             lanes: self.lanes,
+            lane_groups: &self.lane_groups,
         };
         let (nj, nd, nt) = (
             self.nominal.njoints(),

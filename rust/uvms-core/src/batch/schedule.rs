@@ -215,6 +215,11 @@ impl Scheduler {
         // workers are kept awake between steps (`keep_warm`): waking a sleeping thread
         // costs 0.1-1 ms on a virtual machine.
         let nw = self.pool.current_num_threads();
+        let unit = if sh.lanes && sh.cfg.action_mode == crate::env::ActionMode::Torque {
+            crate::lanes::LANES
+        } else {
+            1
+        };
         let unclaimed = Mutex::new(Some(whole));
         let finished = AtomicUsize::new(0);
         let pool = &self.pool;
@@ -224,7 +229,10 @@ impl Scheduler {
                 let mut g = unclaimed.lock().unwrap_or_else(|e| e.into_inner());
                 let Some(rest) = g.take() else { break };
                 let len = rest.len();
-                let k = (len / (CLAIM_SHARE * nw)).max(MIN_CLAIM).min(len);
+                let k = (len / (CLAIM_SHARE * nw)).max(MIN_CLAIM);
+                // Whole lane groups where the steps run in them (the results are the same
+                // either way; a claim's remainder runs one by one).
+                let k = k.next_multiple_of(unit).min(len);
                 let (mine, left) = if from_front {
                     rest.split_at(k, dims)
                 } else {

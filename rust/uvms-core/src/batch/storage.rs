@@ -272,6 +272,8 @@ fn step_group(sh: &Shared<'_>, w: &mut Worker, group: &mut [Option<Item<'_>>; LA
         }
         return;
     }
+    sh.lane_groups
+        .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     for ((env, act, row), lw) in items.iter_mut().zip(ls.workers.iter_mut()) {
         let started = begin_step(sh, lw, env, act, row);
         debug_assert!(started, "no reset is pending");

@@ -1,6 +1,6 @@
 //! The in-plane kinematics and forward dynamics of [`super::planar`] for [`LANES`]
-//! environments at once, one per lane (issue 13, first step: the kernel, not yet used by
-//! the batch).
+//! environments at once, one per lane (issue 13; the batch's torque-mode steps run it
+//! through [`crate::lanes::stepper`]).
 //!
 //! Each lane's result is [`planar::update`] followed by [`planar::forward`] on that lane's
 //! model and state, bit for bit: the same operations in the same order (nalgebra's order

@@ -53,6 +53,8 @@ pub(crate) struct Shared<'a> {
     /// Whether torque-mode steps may run in lane groups ([`crate::lanes`]; the results
     /// are the same bit for bit either way).
     pub(crate) lanes: bool,
+    /// Lane groups stepped so far ([`crate::Batch::lane_groups`]).
+    pub(crate) lane_groups: &'a std::sync::atomic::AtomicU64,
 }
 
 /// Per-thread scratch: stepping allocates nothing.
