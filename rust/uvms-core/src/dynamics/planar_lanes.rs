@@ -112,7 +112,7 @@ impl LPose {
 /// `m v` in nalgebra's order: ((m₀ v₀ + m₁ v₁) + m₂ v₂) over the columns m_c.
 #[inline(always)]
 fn mat_vec(m: &M3, v: &V3) -> V3 {
-    std::array::from_fn(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
+    crate::lanes::build(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
 }
 
 /// `a += b`, entry by entry.
@@ -417,31 +417,36 @@ fn cylinder_drag(cyl: &LaneCylinder, v: &V3, rho: f64) -> V3 {
     let b = v[2];
     let k_n = 0.5 * rho * cyl.drag * cyl.diameter;
     let big_l = cyl.length;
-    let segment = |s0: F64s, s1: F64s, fm: &mut (F64s, F64s)| {
-        let half = 0.5 * (s1 - s0);
-        let mid = 0.5 * (s1 + s0);
-        for (xi, wi) in GL_X.iter().zip(GL_W.iter()) {
-            let s = mid + half * *xi;
-            let un = a + b * s;
-            let f = -k_n * un.abs() * un * *wi * half;
-            fm.0 += f;
-            fm.1 += s * f;
-        }
-    };
     let s_star = F64s::select(b.ne(ZERO), -a / b, F64s::splat(-1.0));
     let split = s_star.gt(ZERO) & s_star.lt(F64s::splat(big_l));
     let mut whole = (ZERO, ZERO);
-    segment(ZERO, F64s::splat(big_l), &mut whole);
+    drag_segment(a, b, k_n, ZERO, F64s::splat(big_l), &mut whole);
     let mut parts = (ZERO, ZERO);
     if split.any() {
-        segment(ZERO, s_star, &mut parts);
-        segment(s_star, F64s::splat(big_l), &mut parts);
+        drag_segment(a, b, k_n, ZERO, s_star, &mut parts);
+        drag_segment(a, b, k_n, s_star, F64s::splat(big_l), &mut parts);
     }
     let fn_ = F64s::select(split, parts.0, whole.0);
     let m = F64s::select(split, parts.1, whole.1);
     let k_t = 0.5 * rho * cyl.skin_friction * std::f64::consts::PI * cyl.diameter;
     let ft = -k_t * vt.abs() * vt * big_l;
     [fn_ * nx + ft * dx, fn_ * nz + ft * dz, m]
+}
+
+/// One Gauss–Legendre segment [s0, s1] of [`cylinder_drag`]'s normal force and moment,
+/// added to `fm`. A function, not a closure: a closure may stay out of line, and then runs
+/// as baseline code (measured: 13 % of a laned torque step's instructions before this).
+#[inline(always)]
+fn drag_segment(a: F64s, b: F64s, k_n: F64s, s0: F64s, s1: F64s, fm: &mut (F64s, F64s)) {
+    let half = 0.5 * (s1 - s0);
+    let mid = 0.5 * (s1 + s0);
+    for (xi, wi) in GL_X.iter().zip(GL_W.iter()) {
+        let s = mid + half * *xi;
+        let un = a + b * s;
+        let f = -k_n * un.abs() * un * *wi * half;
+        fm.0 += f;
+        fm.1 += s * f;
+    }
 }
 
 /// `planar::body_bias` with every term, in still water.
@@ -513,10 +518,10 @@ pub fn forward(
         failed = failed | d.not_positive();
         let u = tau[2 + i] - joint.damping * zeta[2 + i] - axis * b.force[2];
         let ia_a: M3 =
-            std::array::from_fn(|r| std::array::from_fn(|c| ia[r][c] - u_vec[r] * (u_vec[c] / d)));
+            crate::lanes::build(|r| crate::lanes::build(|c| ia[r][c] - u_vec[r] * (u_vec[c] / d)));
         let iac = mat_vec(&ia_a, &b.c);
         let ud = u / d;
-        let pa: V3 = std::array::from_fn(|k| b.force[k] + iac[k] + u_vec[k] * ud);
+        let pa: V3 = crate::lanes::build(|k| b.force[k] + iac[k] + u_vec[k] * ud);
         let it = b.local.inertia_to_parent(&ia_a);
         for (row, add) in parent.inertia.iter_mut().zip(&it) {
             add_to(row, add);

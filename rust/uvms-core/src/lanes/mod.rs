@@ -26,6 +26,19 @@ pub struct F64s(pub [f64; LANES]);
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct Mask(pub [bool; LANES]);
 
+/// `[f(0), f(1), …]` by a plain loop, `#[inline(always)]`. `build` goes
+/// through `core::array::try_from_fn`, which the compiler may leave out of line: then it
+/// runs as baseline code, outside the dispatched instruction set (measured: 6 % of a laned
+/// torque step's instructions before this).
+#[inline(always)]
+pub fn build<T: Copy + Default, const K: usize>(mut f: impl FnMut(usize) -> T) -> [T; K] {
+    let mut out = [T::default(); K];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = f(i);
+    }
+    out
+}
+
 impl Default for F64s {
     fn default() -> Self {
         Self::splat(0.0)
@@ -42,22 +55,22 @@ impl F64s {
     /// Lane `l` from `f(l)`.
     #[inline(always)]
     pub fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
-        Self(std::array::from_fn(f))
+        Self(build(f))
     }
 
     #[inline(always)]
     fn map(self, f: impl Fn(f64) -> f64) -> Self {
-        Self(std::array::from_fn(|l| f(self.0[l])))
+        Self(build(|l| f(self.0[l])))
     }
 
     #[inline(always)]
     fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
-        Self(std::array::from_fn(|l| f(self.0[l], o.0[l])))
+        Self(build(|l| f(self.0[l], o.0[l])))
     }
 
     #[inline(always)]
     fn test(self, f: impl Fn(f64) -> bool) -> Mask {
-        Mask(std::array::from_fn(|l| f(self.0[l])))
+        Mask(build(|l| f(self.0[l])))
     }
 
     #[inline(always)]
@@ -79,25 +92,23 @@ impl F64s {
 
     #[inline(always)]
     pub fn gt(self, o: Self) -> Mask {
-        Mask(std::array::from_fn(|l| self.0[l] > o.0[l]))
+        Mask(build(|l| self.0[l] > o.0[l]))
     }
 
     #[inline(always)]
     pub fn lt(self, o: Self) -> Mask {
-        Mask(std::array::from_fn(|l| self.0[l] < o.0[l]))
+        Mask(build(|l| self.0[l] < o.0[l]))
     }
 
     #[inline(always)]
     pub fn ne(self, o: Self) -> Mask {
-        Mask(std::array::from_fn(|l| self.0[l] != o.0[l]))
+        Mask(build(|l| self.0[l] != o.0[l]))
     }
 
     /// `a` where `m` is set, else `b`, lane by lane.
     #[inline(always)]
     pub fn select(m: Mask, a: Self, b: Self) -> Self {
-        Self(std::array::from_fn(
-            |l| if m.0[l] { a.0[l] } else { b.0[l] },
-        ))
+        Self(build(|l| if m.0[l] { a.0[l] } else { b.0[l] }))
     }
 }
 
@@ -112,7 +123,7 @@ impl std::ops::BitOr for Mask {
     type Output = Mask;
     #[inline(always)]
     fn bitor(self, o: Mask) -> Mask {
-        Mask(std::array::from_fn(|l| self.0[l] | o.0[l]))
+        Mask(build(|l| self.0[l] | o.0[l]))
     }
 }
 
@@ -120,7 +131,7 @@ impl std::ops::BitAnd for Mask {
     type Output = Mask;
     #[inline(always)]
     fn bitand(self, o: Mask) -> Mask {
-        Mask(std::array::from_fn(|l| self.0[l] & o.0[l]))
+        Mask(build(|l| self.0[l] & o.0[l]))
     }
 }
 

@@ -323,7 +323,7 @@ fn derivative(
     // planar::about_y per lane; the others take the scalar path below.
     let zero = |x: F64s| x.ne(ZERO);
     let off_plane = zero(r[0][1]) | zero(r[1][0]) | zero(r[1][2]) | zero(r[2][1]);
-    let not_upright = Mask(std::array::from_fn(|l| {
+    let not_upright = Mask(crate::lanes::build(|l| {
         r[1][1].0[l].is_nan() || r[1][1].0[l] <= 0.0
     }));
     let scalar_lanes = off_plane | not_upright;
