@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.deps-stamp
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: setup build demo test test-rust test-python test-wheel wheel lint bench clean
+.PHONY: setup build demo test test-rust test-python test-wheel wheel lint bench check-aarch64 clean
 
 $(STAMP): requirements-dev.txt
 	$(PY) -m venv $(VENV)
@@ -55,6 +55,12 @@ test: lint test-rust test-python test-wheel
 
 bench:
 	cargo bench -p uvms-core --bench dynamics
+
+# The core and the binding type-check for aarch64 (the lanes' portable path). Not part of
+# `make test`: it downloads the aarch64 standard library from rustup's servers.
+check-aarch64:
+	rustup target add aarch64-unknown-linux-gnu
+	cargo check --target aarch64-unknown-linux-gnu -p uvms-core -p uvms-py
 
 clean:
 	rm -rf $(VENV) .wheel-venv dist target
