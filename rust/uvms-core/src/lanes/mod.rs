@@ -26,7 +26,7 @@ pub struct F64s(pub [f64; LANES]);
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct Mask(pub [bool; LANES]);
 
-/// `[f(0), f(1), …]` by a plain loop, `#[inline(always)]`. `build` goes
+/// `[f(0), f(1), …]` by a plain loop, `#[inline(always)]`. `std::array::from_fn` goes
 /// through `core::array::try_from_fn`, which the compiler may leave out of line: then it
 /// runs as baseline code, outside the dispatched instruction set (measured: 6 % of a laned
 /// torque step's instructions before this).
