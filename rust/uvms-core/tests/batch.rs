@@ -393,14 +393,31 @@ fn lane_groups_give_the_scalar_results_bit_for_bit() {
         controller: true,
         ..cfg.clone()
     };
+    // The controller modes: the plant's steps on lanes, each controller on its own.
+    let mode = |m: uvms_core::ActionMode, c: &TaskConfig| TaskConfig {
+        action_mode: m,
+        episode_seconds: 0.2,
+        ..c.clone()
+    };
+    let residual = mode(uvms_core::ActionMode::Residual, &cfg);
+    let nullspace = mode(uvms_core::ActionMode::Nullspace, &cfg);
+    // A residual of 0.02 of the motor's 1000 N m: the full-torque environments diverge, the
+    // others (|action| <= 0.3) do not.
+    let fragile_residual = TaskConfig {
+        residual_scale: 0.02,
+        ..mode(uvms_core::ActionMode::Residual, &light)
+    };
     let paper = Model::preset("paper-planar").unwrap();
     for (name, model, cfg) in [
         ("paper-planar", paper.clone(), &cfg),
         ("fragile", fragile(), &light),
-        ("with the SMC's reference", paper, &smc),
+        ("with the SMC's reference", paper.clone(), &smc),
+        ("residual", paper.clone(), &residual),
+        ("nullspace", paper, &nullspace),
+        ("fragile residual", fragile(), &fragile_residual),
     ] {
         let scalar = outputs(&model, 100, 1, 40, cfg, false);
-        if name == "fragile" {
+        if name.starts_with("fragile") {
             let od = Batch::new(model.clone(), cfg.clone(), 1, 1, Autoreset::SameStep)
                 .unwrap()
                 .obs_dim();

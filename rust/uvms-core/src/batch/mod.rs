@@ -63,7 +63,7 @@ pub struct Batch {
     obs_low: Vec<f32>,
     obs_high: Vec<f32>,
     power_scale: f64,
-    /// Whether torque-mode steps run in lane groups where they can ([`Batch::set_lanes`]).
+    /// Whether the plant steps run in lane groups where they can ([`Batch::set_lanes`]).
     lanes: bool,
     lane_groups: std::sync::atomic::AtomicU64,
 }
@@ -287,8 +287,10 @@ impl Batch {
         self.lane_groups.load(std::sync::atomic::Ordering::Relaxed)
     }
 
-    /// Whether torque-mode steps run [`crate::lanes::LANES`] environments at once where
-    /// they can (planar models in still water; on by default). Every environment's result
+    /// Whether the plant integration runs [`crate::lanes::LANES`] environments at once
+    /// where it can (planar models in still water; on by default): a `torque`-mode step's
+    /// RK4 substeps, and in the controller modes each controller period's plant steps (the
+    /// controllers themselves still run one environment at a time). Every environment's result
     /// is the same bit for bit either way: this switch exists for the tests that check so
     /// and for benchmarks.
     pub fn set_lanes(&mut self, on: bool) {

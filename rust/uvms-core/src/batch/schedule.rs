@@ -215,11 +215,7 @@ impl Scheduler {
         // workers are kept awake between steps (`keep_warm`): waking a sleeping thread
         // costs 0.1-1 ms on a virtual machine.
         let nw = self.pool.current_num_threads();
-        let unit = if sh.lanes && sh.cfg.action_mode == crate::env::ActionMode::Torque {
-            crate::lanes::LANES
-        } else {
-            1
-        };
+        let unit = if sh.lanes { crate::lanes::LANES } else { 1 };
         let unclaimed = Mutex::new(Some(whole));
         let finished = AtomicUsize::new(0);
         let pool = &self.pool;

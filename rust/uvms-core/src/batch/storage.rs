@@ -13,6 +13,7 @@ use super::*;
 pub(crate) type Dims = (usize, usize, usize, usize, usize);
 use crate::env::step::*;
 use crate::env::ActionMode;
+use crate::integrate::Integrator;
 use crate::lanes::LANES;
 /// The per-environment arrays (structure of arrays).
 pub(crate) struct Arrays {
@@ -210,9 +211,9 @@ impl<'a> Chunk<'a> {
             .zip(o.final_obs.chunks_mut(od))
             .zip(o.final_info.chunks_mut(NINFO))
             .zip(o.ended.iter_mut());
-        // Torque-mode steps go by lane groups of consecutive environments where they can
+        // Steps go by lane groups of consecutive environments where they can
         // (`step_group`); the others, and a last group shorter than LANES, one by one.
-        let lanes = sh.lanes && sh.cfg.action_mode == ActionMode::Torque && w.lanes.is_some();
+        let lanes = sh.lanes && w.lanes.is_some();
         let mut group: [Option<Item<'_>>; LANES] = std::array::from_fn(|_| None);
         let mut len = 0;
         for ((env, act), row) in envs.zip(self.actions.chunks(na)).zip(rows) {
@@ -252,20 +253,31 @@ impl<'a> Chunk<'a> {
 /// One environment of a lane group: its view, action and output row.
 type Item<'a> = (EnvMut<'a>, &'a [f32], RowOut<'a>);
 
-/// Step the [`LANES`] environments of `group` (torque mode): the per-environment parts of
-/// the step (`begin_step`, `torque_command`, `torque_energy`, `finish_step`) as the scalar
-/// step runs them, each on its own lane worker, and the integration of all of them at once
-/// on lanes. A group with a pending reset or a model the lanes do not cover is stepped
-/// one by one instead. Either way each environment's result is the scalar one.
+/// Step the [`LANES`] environments of `group`: the per-environment parts of the step
+/// (`begin_step`, the action's command or the controller's output, the energy,
+/// `finish_step`) as the scalar step runs them, each on its own lane worker, and the plant
+/// integration of all of them at once on lanes: in `torque` mode the control step's
+/// substeps, in the controller modes each controller period's (`controlled_group`). A
+/// group with a pending reset, a model the lanes do not cover or a controller that does
+/// not step by RK4 is stepped one by one instead. Either way each environment's result is
+/// the scalar one.
 fn step_group(sh: &Shared<'_>, w: &mut Worker, group: &mut [Option<Item<'_>>; LANES]) {
     let mut items: [&mut Item<'_>; LANES] = {
         let mut it = group.iter_mut();
         std::array::from_fn(|_| it.next().and_then(Option::as_mut).expect("a full group"))
     };
     let cfg = sh.cfg;
+    let torque = cfg.action_mode == ActionMode::Torque;
     let ls = w.lanes.as_mut().expect("lane scratch");
-    let ready = items.iter().all(|(env, ..)| !env.slots.meta.needs_reset)
-        && ls.model.refill(std::array::from_fn(|l| &*items[l].0.model));
+    let ready = items.iter().all(|(env, ..)| {
+        !env.slots.meta.needs_reset
+            && (torque
+                || env
+                    .slots
+                    .controller
+                    .as_ref()
+                    .is_some_and(|c| c.loop_config().integrator == Integrator::Rk4))
+    }) && ls.model.refill(std::array::from_fn(|l| &*items[l].0.model));
     if !ready {
         for (env, act, row) in items {
             step_env(sh, w, env, act, row);
@@ -277,30 +289,160 @@ fn step_group(sh: &Shared<'_>, w: &mut Worker, group: &mut [Option<Item<'_>>; LA
     for ((env, act, row), lw) in items.iter_mut().zip(ls.workers.iter_mut()) {
         let started = begin_step(sh, lw, env, act, row);
         debug_assert!(started, "no reset is pending");
+    }
+    let (integrated, energy) = if torque {
+        torque_group(cfg, ls, &mut items)
+    } else {
+        controlled_group(sh, ls, &mut items)
+    };
+    for (l, ((env, _, row), lw)) in items.into_iter().zip(ls.workers.iter_mut()).enumerate() {
+        finish_step(sh, lw, env, row, integrated[l], energy[l]);
+    }
+}
+
+/// `torque_step` for a lane group whose steps have begun: (integrated, energy) per lane.
+fn torque_group(
+    cfg: &crate::env::TaskConfig,
+    ls: &mut LaneScratch,
+    items: &mut [&mut Item<'_>; LANES],
+) -> ([bool; LANES], [Energy; LANES]) {
+    for ((env, act, _), lw) in items.iter_mut().zip(ls.workers.iter_mut()) {
         torque_command(lw, env.model, act, env.slots.thrust);
     }
+    let LaneScratch {
+        workers,
+        stepper,
+        model,
+    } = ls;
     let failed = {
-        let mut it = ls.workers.iter_mut();
-        let parts: [(&mut crate::integrate::State, &[f64]); LANES] = std::array::from_fn(|_| {
-            let lw = it.next().expect("a lane worker");
-            (&mut lw.state, lw.tau.as_slice())
-        });
-        let [p0, p1, p2, p3, p4, p5, p6, p7] = parts;
-        let taus = [p0.1, p1.1, p2.1, p3.1, p4.1, p5.1, p6.1, p7.1];
-        let states = [p0.0, p1.0, p2.0, p3.0, p4.0, p5.0, p6.0, p7.0];
-        ls.stepper.advance(
+        let (states, taus) = lane_parts(workers);
+        stepper.advance(
             std::array::from_fn(|l| &*items[l].0.model),
-            &ls.model,
+            model,
             states,
             taus,
             cfg.control_dt,
             cfg.substeps,
         )
     };
-    for (l, ((env, _, row), lw)) in items.into_iter().zip(ls.workers.iter_mut()).enumerate() {
-        let energy = torque_energy(cfg, lw, env.model);
-        finish_step(sh, lw, env, row, !failed.0[l], energy);
+    let energy = {
+        let mut it = workers.iter();
+        std::array::from_fn(|l| {
+            torque_energy(cfg, it.next().expect("a lane worker"), items[l].0.model)
+        })
+    };
+    (failed.0.map(|f| !f), energy)
+}
+
+/// `controlled_step` for a lane group whose steps have begun: per controller period, each
+/// environment's controller output, then the plant's RK4 steps of all of them on lanes
+/// (each metered by its controller), then each reference's advance ([`Controller::meter`]
+/// and [`Controller::end_period`]: the calls of [`Controller::advance`] in its order). An
+/// environment whose controller or integration fails stops there, as in the scalar step
+/// (its lane goes on being integrated, unread: `finish_step` restores its state).
+/// Returns (integrated, energy) per lane.
+fn controlled_group(
+    sh: &Shared<'_>,
+    ls: &mut LaneScratch,
+    items: &mut [&mut Item<'_>; LANES],
+) -> ([bool; LANES], [Energy; LANES]) {
+    let LaneScratch {
+        workers,
+        stepper,
+        model,
+    } = ls;
+    let mut e0 = [crate::energy::EnergyMeter::default(); LANES];
+    for (((env, act, _), lw), e) in items.iter_mut().zip(workers.iter_mut()).zip(&mut e0) {
+        let cl = env.slots.controller.as_mut().expect("a controller");
+        *e = *cl.energy();
+        controlled_begin(sh.cfg, lw, env.model, act);
     }
+    let lc = items[0]
+        .0
+        .slots
+        .controller
+        .as_ref()
+        .expect("a controller")
+        .loop_config();
+    let n = lc.physics_substeps;
+    let h = lc.control_dt / n as f64;
+    let mut ok = [true; LANES];
+    for period in 0..sh.cfg.inner_steps() {
+        for (l, ((env, act, _), lw)) in items.iter_mut().zip(workers.iter_mut()).enumerate() {
+            if ok[l] {
+                let cl = env.slots.controller.as_mut().expect("a controller");
+                ok[l] = controller_output(sh, lw, env.model, cl.as_mut(), act, period);
+            }
+        }
+        for _ in 0..n {
+            for lw in workers.iter_mut() {
+                let nf = lw.state.zeta.len() - lw.qdot0.len();
+                lw.qdot0.copy_from_slice(&lw.state.zeta.as_slice()[nf..]);
+            }
+            let failed = {
+                let mut it = workers.iter_mut();
+                let states = std::array::from_fn(|_| &mut it.next().expect("a lane worker").state);
+                let taus = std::array::from_fn(|l| {
+                    items[l]
+                        .0
+                        .slots
+                        .controller
+                        .as_ref()
+                        .expect("a controller")
+                        .actuators()
+                        .1
+                });
+                stepper.advance(
+                    std::array::from_fn(|l| &*items[l].0.model),
+                    model,
+                    states,
+                    taus,
+                    h,
+                    1,
+                )
+            };
+            for (l, ((env, ..), lw)) in items.iter_mut().zip(workers.iter()).enumerate() {
+                if ok[l] {
+                    ok[l] = !failed.0[l];
+                }
+                if ok[l] {
+                    let nf = lw.state.zeta.len() - lw.qdot0.len();
+                    let cl = env.slots.controller.as_mut().expect("a controller");
+                    cl.meter(env.model, &lw.qdot0, &lw.state.zeta.as_slice()[nf..], h);
+                }
+            }
+        }
+        for (l, (env, ..)) in items.iter_mut().enumerate() {
+            if ok[l] {
+                let line = env.slots.meta.line;
+                let cl = env.slots.controller.as_mut().expect("a controller");
+                ok[l] = cl.end_period(sh.nominal, &line).is_ok();
+            }
+        }
+    }
+    let energy = {
+        let mut it = items.iter_mut().zip(e0.iter());
+        std::array::from_fn(|_| {
+            let ((env, ..), e0) = it.next().expect("a lane");
+            let cl = env.slots.controller.as_ref().expect("a controller");
+            controlled_end(env.model, cl.as_ref(), e0, env.slots.thrust)
+        })
+    };
+    (ok, energy)
+}
+
+/// The lane workers' states (mutable) and generalised forces.
+fn lane_parts(workers: &mut [Worker]) -> ([&mut crate::integrate::State; LANES], [&[f64]; LANES]) {
+    let mut it = workers.iter_mut();
+    let parts: [(&mut crate::integrate::State, &[f64]); LANES] = std::array::from_fn(|_| {
+        let lw = it.next().expect("a lane worker");
+        (&mut lw.state, lw.tau.as_slice())
+    });
+    let [p0, p1, p2, p3, p4, p5, p6, p7] = parts;
+    (
+        [p0.0, p1.0, p2.0, p3.0, p4.0, p5.0, p6.0, p7.0],
+        [p0.1, p1.1, p2.1, p3.1, p4.1, p5.1, p6.1, p7.1],
+    )
 }
 
 impl<'a> StepBuffers<'a> {

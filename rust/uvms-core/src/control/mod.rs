@@ -90,6 +90,20 @@ pub trait Controller: Send + Sync + std::fmt::Debug {
         state: &mut State,
         trajectory: &TipTrajectory,
     ) -> Result<(), ControlError>;
+    /// The loop's timing: the plant steps that [`Self::advance`] takes per period.
+    fn loop_config(&self) -> LoopConfig;
+    /// Meter one plant step of `h` s taken elsewhere with the output held: q̇ (njoints)
+    /// at its start and end. With [`Self::end_period`] after the period's
+    /// `physics_substeps` steps this is [`Self::advance`] with the plant stepped outside
+    /// (by lanes, [`crate::lanes`]): the same calls in the same order.
+    fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64);
+    /// The end of a control period whose plant steps are done and metered: the reference
+    /// advanced by `control_dt` (the end of [`Self::advance`]).
+    fn end_period(
+        &mut self,
+        nominal: &Model,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError>;
     /// Advance the reference alone by `dt` s.
     fn advance_reference(
         &mut self,
@@ -161,6 +175,19 @@ impl Controller for ClosedLoop {
         trajectory: &TipTrajectory,
     ) -> Result<(), ControlError> {
         ClosedLoop::advance(self, plant, nominal, state, trajectory)
+    }
+    fn loop_config(&self) -> LoopConfig {
+        self.config
+    }
+    fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64) {
+        ClosedLoop::meter(self, plant, qdot0, qdot1, h)
+    }
+    fn end_period(
+        &mut self,
+        nominal: &Model,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError> {
+        ClosedLoop::end_period(self, nominal, trajectory)
     }
     fn advance_reference(
         &mut self,
@@ -290,9 +317,8 @@ impl ClosedLoop {
         state: &mut State,
         trajectory: &TipTrajectory,
     ) -> Result<(), ControlError> {
-        let dt = self.config.control_dt;
         let n = self.config.physics_substeps;
-        let h = dt / n as f64;
+        let h = self.config.control_dt / n as f64;
         let nf = plant.nfree_vehicle();
         let nj = plant.njoints();
         for _ in 0..n {
@@ -304,17 +330,54 @@ impl ClosedLoop {
                 h,
                 self.config.integrator,
             )?;
-            self.energy.accumulate(
+            meter_output(
+                &mut self.energy,
+                &self.out,
                 plant,
-                self.out.thrust.as_slice(),
-                &self.out.tau_applied.as_slice()[nf..],
                 self.qdot0.as_slice(),
                 &state.zeta.as_slice()[nf..],
                 h,
             );
         }
+        self.end_period(nominal, trajectory)
+    }
+
+    /// The actuator energy of one plant step of `h` s with the output held (q̇ at its
+    /// start and end, njoints each) into the meter.
+    pub fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64) {
+        meter_output(&mut self.energy, &self.out, plant, qdot0, qdot1, h);
+    }
+
+    /// The reference advanced by one control period, and the plant time with it.
+    pub fn end_period(
+        &mut self,
+        nominal: &Model,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError> {
+        let dt = self.config.control_dt;
         self.reference.advance(nominal, trajectory, dt)?;
         self.t += dt;
         Ok(())
     }
+}
+
+/// `energy` += the actuator energy of one plant step of `h` s with `out` held (q̇ at its
+/// start and end, njoints each).
+fn meter_output(
+    energy: &mut EnergyMeter,
+    out: &SmcOutput,
+    plant: &Model,
+    qdot0: &[f64],
+    qdot1: &[f64],
+    h: f64,
+) {
+    let nf = plant.nfree_vehicle();
+    energy.accumulate(
+        plant,
+        out.thrust.as_slice(),
+        &out.tau_applied.as_slice()[nf..],
+        qdot0,
+        qdot1,
+        h,
+    );
 }

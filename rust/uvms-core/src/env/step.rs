@@ -50,7 +50,7 @@ pub(crate) struct Shared<'a> {
     pub(crate) obs_high: &'a [f32],
     /// P_s of the energy term, W ([`TaskConfig::power_scale`] or the model's default).
     pub(crate) power_scale: f64,
-    /// Whether torque-mode steps may run in lane groups ([`crate::lanes`]; the results
+    /// Whether the plant steps may run in lane groups ([`crate::lanes`]; the results
     /// are the same bit for bit either way).
     pub(crate) lanes: bool,
     /// Lane groups stepped so far ([`crate::Batch::lane_groups`]).
@@ -68,7 +68,7 @@ pub(crate) struct Worker {
     pub(crate) qdot0: Vec<f64>,
     /// The environment's action of the step before (clipped), for the null-space hold.
     pub(crate) last_action: Vec<f64>,
-    /// Lane groups of torque-mode steps (planar models; see [`crate::lanes`]).
+    /// Lane groups of plant steps (planar models; see [`crate::lanes`]).
     pub(crate) lanes: Option<Box<LaneScratch>>,
 }
 
@@ -468,57 +468,88 @@ pub(crate) fn controlled_step(
     act: &[f32],
     thrust_out: &mut [f64],
 ) -> (bool, Energy) {
-    let cfg = sh.cfg;
-    let nf = model.nfree_vehicle();
-    let k = model.thrusters.len();
     let e0 = *cl.energy();
     let mut ok = true;
+    controlled_begin(sh.cfg, w, model, act);
+    for period in 0..sh.cfg.inner_steps() {
+        if !controller_output(sh, w, model, cl, act, period)
+            || cl.advance(model, sh.nominal, &mut w.state, line).is_err()
+        {
+            ok = false;
+            break;
+        }
+    }
+    (ok, controlled_end(model, cl, &e0, thrust_out))
+}
+
+/// The start of a controlled step: the residual action in actuator units (the same for
+/// every period of the step) into `w.thrust` and `w.tau`.
+pub(crate) fn controlled_begin(cfg: &TaskConfig, w: &mut Worker, model: &Model, act: &[f32]) {
     if cfg.action_mode == ActionMode::Residual {
-        // The residual in actuator units, the same for every period of the step.
+        let nf = model.nfree_vehicle();
         let Worker { thrust, tau, .. } = w;
         scale_action(model, act, thrust, &mut tau[nf..]);
     }
+}
+
+/// The controller's output for period `period` of a controlled step at the plant state
+/// `w.state`: γ_ext of the null-space action set, the SMC run, the residual added.
+/// Returns whether the controller succeeded.
+pub(crate) fn controller_output(
+    sh: &Shared<'_>,
+    w: &mut Worker,
+    model: &Model,
+    cl: &mut dyn Controller,
+    act: &[f32],
+    period: usize,
+) -> bool {
+    let cfg = sh.cfg;
     let inner = cfg.inner_steps();
-    for period in 0..inner {
-        if cfg.action_mode == ActionMode::Nullspace {
-            // γ_ext by a first-order hold: from the last step's action to this one's over
-            // the step, so that ζ_d has no jumps for the SMC to chase.
-            let f = (period + 1) as f64 / inner as f64;
-            for ((g, a), a0) in w.tau.iter_mut().zip(act).zip(&w.last_action) {
-                let a = (*a as f64).clamp(-1.0, 1.0);
-                *g = (a0 + (a - a0) * f) * cfg.nullspace_scale;
-            }
-            cl.set_gamma(&w.tau);
+    if cfg.action_mode == ActionMode::Nullspace {
+        // γ_ext by a first-order hold: from the last step's action to this one's over
+        // the step, so that ζ_d has no jumps for the SMC to chase.
+        let f = (period + 1) as f64 / inner as f64;
+        for ((g, a), a0) in w.tau.iter_mut().zip(act).zip(&w.last_action) {
+            let a = (*a as f64).clamp(-1.0, 1.0);
+            *g = (a0 + (a - a0) * f) * cfg.nullspace_scale;
         }
-        if cl.control(sh.nominal, &w.state).is_err() {
-            ok = false;
-            break;
-        }
-        if cfg.action_mode == ActionMode::Residual {
-            let Worker { thrust, tau, .. } = w;
-            let (out_thrust, out_tau) = cl.actuators_mut();
-            for (j, t) in model.thrusters.list.iter().enumerate() {
-                let f = out_thrust[j] + cfg.residual_scale * thrust[j];
-                out_thrust[j] = f.clamp(t.min_thrust, t.max_thrust);
-            }
-            for (i, j) in model.joints.iter().enumerate() {
-                let m = out_tau[nf + i] + cfg.residual_scale * tau[nf + i];
-                out_tau[nf + i] = m.clamp(-j.max_torque, j.max_torque);
-            }
-            model.thrusters.wrench(out_thrust, &mut out_tau[..nf]);
-        }
-        if cl.advance(model, sh.nominal, &mut w.state, line).is_err() {
-            ok = false;
-            break;
-        }
+        cl.set_gamma(&w.tau);
     }
+    if cl.control(sh.nominal, &w.state).is_err() {
+        return false;
+    }
+    if cfg.action_mode == ActionMode::Residual {
+        let nf = model.nfree_vehicle();
+        let Worker { thrust, tau, .. } = w;
+        let (out_thrust, out_tau) = cl.actuators_mut();
+        for (j, t) in model.thrusters.list.iter().enumerate() {
+            let f = out_thrust[j] + cfg.residual_scale * thrust[j];
+            out_thrust[j] = f.clamp(t.min_thrust, t.max_thrust);
+        }
+        for (i, j) in model.joints.iter().enumerate() {
+            let m = out_tau[nf + i] + cfg.residual_scale * tau[nf + i];
+            out_tau[nf + i] = m.clamp(-j.max_torque, j.max_torque);
+        }
+        model.thrusters.wrench(out_thrust, &mut out_tau[..nf]);
+    }
+    true
+}
+
+/// The end of a controlled step: the last thrusts into `thrust_out`, and the actuator
+/// energy since `e0` (the meter at the start).
+pub(crate) fn controlled_end(
+    model: &Model,
+    cl: &dyn Controller,
+    e0: &EnergyMeter,
+    thrust_out: &mut [f64],
+) -> Energy {
+    let k = model.thrusters.len();
     thrust_out.copy_from_slice(&cl.actuators().0[..k]);
     let e1 = cl.energy();
-    let energy = Energy {
+    Energy {
         thrusters: e1.thruster_energy - e0.thruster_energy,
         joints: e1.joint_energy - e0.joint_energy,
-    };
-    (ok, energy)
+    }
 }
 
 /// Actuator energy of one control step, J.

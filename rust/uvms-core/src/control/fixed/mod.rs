@@ -828,9 +828,8 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         state: &mut State,
         trajectory: &TipTrajectory,
     ) -> Result<(), ControlError> {
-        let dt = self.config.control_dt;
         let n = self.config.physics_substeps;
-        let h = dt / n as f64;
+        let h = self.config.control_dt / n as f64;
         for _ in 0..n {
             self.qdot0.copy_from_slice(&state.zeta.as_slice()[NF..]);
             self.stepper
@@ -844,7 +843,30 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
                 h,
             );
         }
-        self.advance_reference(nominal, trajectory, dt)
+        self.end_period(nominal, trajectory)
+    }
+
+    fn loop_config(&self) -> LoopConfig {
+        self.config
+    }
+
+    fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64) {
+        self.energy.accumulate(
+            plant,
+            &self.thrust,
+            &self.tau_applied[NF..],
+            qdot0,
+            qdot1,
+            h,
+        );
+    }
+
+    fn end_period(
+        &mut self,
+        nominal: &Model,
+        trajectory: &TipTrajectory,
+    ) -> Result<(), ControlError> {
+        FixedLoop::advance_reference(self, nominal, trajectory, self.config.control_dt)
     }
 
     fn advance_reference(
