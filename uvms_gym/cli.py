@@ -34,6 +34,8 @@ def demo(args: argparse.Namespace) -> int:
 
     if args.preset == "paper-planar":
         names = ["smc", "smc-horizontal", "smc-han", "smc-ik", "smc-torque", *policies.SHIPPED]
+        # The shipped torque-mode policy once more, inside the joint-limit shield.
+        names.append("ppo-torque" + policies.SHIELD_SUFFIX)
         print(
             f"\n  Learned policies against the paper's controller: {len(names)} policies on "
             f"the same {args.episodes} seeded episodes of UVMS-v0 (uvms-gym compare)\n"

@@ -89,7 +89,8 @@ def label_of(policy: Any) -> str:
     meta = getattr(policy, "metadata", {})
     mode = policy.env_kwargs.get("action_mode", "torque")
     steps = meta.get("timesteps")
-    return f"{meta.get('algo', 'learned').upper()} ({mode}, {steps:.3g} steps)" if steps else mode
+    label = f"{meta.get('algo', 'learned').upper()} ({mode}, {steps:.3g} steps)" if steps else mode
+    return f"{label} + joint-limit shield" if "shield" in meta else label
 
 
 def paired_bootstrap(

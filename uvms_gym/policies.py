@@ -240,6 +240,121 @@ class MLPPolicy:
         return self
 
 
+#: The shield's default settings (:class:`JointLimitShield`), chosen on validation seeds
+#: that ``compare`` does not use (docs/rl.md, "A joint-limit shield").
+SHIELD_DEFAULTS = {"start": 0.9, "gain": 0.5, "horizon": 0.1}
+
+#: The suffix of a policy name that wraps it in the default shield (``ppo-torque+shield``).
+SHIELD_SUFFIX = "+shield"
+
+
+class JointLimitShield:
+    """A fixed joint-limit safety layer over a ``torque``-mode policy: a hand-designed rule
+    between the policy and the actuators, not learned. It reads each joint's angle q and
+    rate q̇ from the observation and, where q or its prediction ``q + horizon * q̇`` lies in
+    the outer ``1 - start`` of the joint's range, adds to that joint's action (its torque
+    as a fraction of ``max_torque``) a push away from the limit that grows linearly from 0
+    at ``start`` to ``gain`` at the limit (and beyond it, before clipping to [-1, 1]). In
+    the normalised coordinate p = (2q - (upper + lower)) / (upper - lower) in [-1, 1]:
+    push = gain * (max(0, -min(p, p̂) - start) - max(0, max(p, p̂) - start)) / (1 - start)
+    with p̂ the prediction. Thrusters are untouched.
+
+    Args:
+        policy: the wrapped policy (``predict``; ``bind`` if it has one), acting in
+            ``torque`` mode.
+        start: where the push begins, as a fraction of the half-range, in [0, 1).
+        gain: the push at the limit, as a fraction of the joint's ``max_torque``, >= 0.
+        horizon: the look-ahead of the prediction, s, >= 0.
+
+    ``env_kwargs``, ``metadata`` (with a ``shield`` entry) and ``folder`` are the wrapped
+    policy's. ``predict`` works on an environment of ``env_kwargs`` without ``bind``;
+    ``bind(env)`` reads the joint limits and the observation layout of another one.
+    """
+
+    def __init__(
+        self,
+        policy: Any,
+        start: float = SHIELD_DEFAULTS["start"],
+        gain: float = SHIELD_DEFAULTS["gain"],
+        horizon: float = SHIELD_DEFAULTS["horizon"],
+    ):
+        for key, value, ok, form in (
+            ("start", start, lambda x: 0.0 <= x < 1.0, "in [0, 1)"),
+            ("gain", gain, lambda x: 0.0 <= x <= 1e3, "in [0, 1000]"),
+            ("horizon", horizon, lambda x: 0.0 <= x <= 10.0, "in [0, 10] s"),
+        ):
+            if not isinstance(value, (int, float)) or not np.isfinite(value) or not ok(value):
+                raise ValueError(f"shield {key}: expected a number {form}, got {value!r}")
+        self.policy = policy
+        self.start, self.gain, self.horizon = float(start), float(gain), float(horizon)
+        self.name = f"{getattr(policy, 'name', 'policy')}{SHIELD_SUFFIX}"
+        self.env_kwargs: dict[str, Any] = dict(getattr(policy, "env_kwargs", {}))
+        if self.env_kwargs.get("action_mode", "torque") != "torque":
+            raise ValueError(
+                f"shield: the policy acts in {self.env_kwargs['action_mode']!r} mode; "
+                "expected 'torque'"
+            )
+        self.metadata: dict[str, Any] = {
+            **getattr(policy, "metadata", {}),
+            "shield": {"start": self.start, "gain": self.gain, "horizon": self.horizon},
+        }
+        self.folder = getattr(policy, "folder", None)
+        self._predictor = policy
+        self._layout: tuple[slice, slice, np.ndarray, np.ndarray] | None = None
+
+    def bind(self, env: Any) -> JointLimitShield:
+        """The shield for ``env`` (a torque-mode uvms-gym environment or a wrapper)."""
+        batch = find_batch(env)
+        if batch.action_mode != "torque":
+            raise ValueError(f"env: a shield acts in 'torque' mode, not {batch.action_mode!r}")
+        bound = JointLimitShield(self.policy, self.start, self.gain, self.horizon)
+        bound._predictor = self.policy.bind(env) if hasattr(self.policy, "bind") else self.policy
+        bound._layout = self._layout_of(batch)
+        return bound
+
+    @staticmethod
+    def _layout_of(batch: _core.Batch) -> tuple[slice, slice, np.ndarray, np.ndarray]:
+        where = {name: (start, length) for name, start, length in batch.obs_layout}
+        (qs, n), (vs, _) = where["q"], where["qdot"]
+        limits = np.asarray(batch.model.joint_limits, np.float64)
+        mid = 0.5 * (limits[:, 0] + limits[:, 1])
+        half = 0.5 * (limits[:, 1] - limits[:, 0])
+        return slice(qs, qs + n), slice(vs, vs + n), mid, half
+
+    def push(self, observation: np.ndarray) -> np.ndarray:
+        """The shield's addition to the joint actions, (N, njoints) or (njoints,)."""
+        if self._layout is None:
+            from uvms_gym.vector_env import UVMSVectorEnv
+
+            env = UVMSVectorEnv(1, **self.env_kwargs)
+            self._layout = self._layout_of(env.batch)
+            env.close()
+        qs, vs, mid, half = self._layout
+        obs = np.asarray(observation, np.float64)
+        q, qd = obs[..., qs], obs[..., vs]
+        p = (q - mid) / half
+        ahead = (q + self.horizon * qd - mid) / half
+        high = np.maximum(0.0, np.maximum(p, ahead) - self.start)
+        low = np.maximum(0.0, -np.minimum(p, ahead) - self.start)
+        return self.gain * (low - high) / (1.0 - self.start)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """The wrapped policy's actions with the push added to the joint actions (the last
+        njoints entries) and clipped to [-1, 1] (float32)."""
+        actions, state = self._predictor.predict(observation, state, episode_start, deterministic)
+        push = self.push(observation)
+        out = np.array(actions, np.float32, copy=True)
+        n = push.shape[-1]
+        out[..., -n:] = np.clip(out[..., -n:] + push, -1.0, 1.0)
+        return out, state
+
+
 def _sequential_ops(module: Any) -> list[tuple[str, Any]]:
     """The (kind, layer) list of a torch ``nn.Sequential`` of Linear and activation layers."""
     import torch.nn as nn
@@ -325,9 +440,13 @@ def shipped_names() -> list[str]:
 SHIPPED: list[str] = shipped_names()
 
 
-def load(name: str | Path) -> MLPPolicy:
+def load(name: str | Path) -> MLPPolicy | JointLimitShield:
     """A shipped policy by name (one of :data:`SHIPPED`), or the exported policy of a
-    ``uvms-gym train`` run directory (or any folder with ``policy.npz``/``policy.json``)."""
+    ``uvms-gym train`` run directory (or any folder with ``policy.npz``/``policy.json``);
+    either name with ``+shield`` appended gives it inside the default
+    :class:`JointLimitShield` (torque-mode policies only)."""
+    if isinstance(name, str) and name.endswith(SHIELD_SUFFIX):
+        return JointLimitShield(load(name[: -len(SHIELD_SUFFIX)]))
     if isinstance(name, str) and name in SHIPPED:
         return MLPPolicy.from_files(SHIPPED_DIR / name, name)
     path = Path(name)

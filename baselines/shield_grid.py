@@ -1,0 +1,72 @@
+"""The joint-limit shield's settings on a seed block: a shipped torque-mode policy alone
+and inside ``JointLimitShield`` for each setting of a grid, with terminations (and why),
+tip RMS and energy over the completed episodes (docs/rl.md, "A joint-limit shield").
+
+    python baselines/shield_grid.py --episodes 2048 --first-seed 6597069766656
+    python baselines/shield_grid.py --episodes 2048 --first-seed 6597069766656 \\
+        --settings 0.85,0.5,0.1 0.9,0.5,0.05 0.9,0.5,0.1 --env-kwargs start_joint_fraction=0.95
+
+The validation seeds (6597069766656 + k, i.e. 3 x 2^41 + k) are disjoint from
+``compare``'s test seeds (2^41 + k) for any k < 2^41. The policy acts on the task of
+``compare`` (its own env kwargs less the training-only ones), with ``--env-kwargs`` on top.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+
+import numpy as np
+
+from uvms_gym import policies
+from uvms_gym.compare import acting_kwargs
+from uvms_gym.evaluation import run_episodes
+from uvms_gym.train import parse_pairs
+
+GRID = {"start": (0.8, 0.85, 0.9, 0.95), "gain": (0.25, 0.5, 1.0), "horizon": (0.05, 0.1, 0.2)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--policy", default="ppo-torque")
+    ap.add_argument("--episodes", type=int, default=2048)
+    ap.add_argument("--first-seed", type=int, default=6597069766656)
+    ap.add_argument(
+        "--settings",
+        nargs="*",
+        help="start,gain,horizon triples (default: the whole grid, GRID)",
+    )
+    ap.add_argument("--env-kwargs", nargs="*", default=[], help="key=value task settings")
+    args = ap.parse_args()
+    base = policies.load(args.policy)
+    kwargs = {
+        **acting_kwargs(dict(base.env_kwargs)),
+        **parse_pairs(args.env_kwargs, "--env-kwargs"),
+    }
+    seeds = [args.first_seed + k for k in range(args.episodes)]
+    settings = (
+        [tuple(float(x) for x in s.split(",")) for s in args.settings]
+        if args.settings
+        else list(itertools.product(*GRID.values()))
+    )
+    for setting in [None, *settings]:
+        policy = base if setting is None else policies.JointLimitShield(base, *setting)
+        episodes, _ = run_episodes(policy, seeds, kwargs)
+        done = [e for e in episodes if not e.terminated]
+        reasons: dict[str, int] = {}
+        for e in episodes:
+            if e.terminated:
+                reasons[e.reason] = reasons.get(e.reason, 0) + 1
+        row = {
+            "setting": dict(zip(GRID, setting, strict=True)) if setting else "none",
+            "terminated": sum(reasons.values()),
+            "reasons": reasons,
+            "tip_rms_mm": round(1e3 * float(np.mean([e.tip_rms for e in done])), 2),
+            "energy_kj": round(float(np.mean([e.energy for e in done])) / 1e3, 3),
+        }
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
