@@ -50,8 +50,12 @@ def main() -> None:
         if args.settings
         else list(itertools.product(*GRID.values()))
     )
-    for setting in [None, *settings]:
-        policy = base if setting is None else policies.JointLimitShield(base, *setting)
+    for s in settings:
+        if len(s) != len(GRID):
+            ap.error(f"--settings: expected start,gain,horizon triples, got {s}")
+    # The shields are built (and their settings checked) before any episode runs.
+    shields = [policies.JointLimitShield(base, *s) for s in settings]
+    for setting, policy in zip([None, *settings], [base, *shields], strict=True):
         episodes, _ = run_episodes(policy, seeds, kwargs)
         done = [e for e in episodes if not e.terminated]
         reasons: dict[str, int] = {}
@@ -62,8 +66,11 @@ def main() -> None:
             "setting": dict(zip(GRID, setting, strict=True)) if setting else "none",
             "terminated": sum(reasons.values()),
             "reasons": reasons,
-            "tip_rms_mm": round(1e3 * float(np.mean([e.tip_rms for e in done])), 2),
-            "energy_kj": round(float(np.mean([e.energy for e in done])) / 1e3, 3),
+            # Means over the completed episodes (None if none completed).
+            "tip_rms_mm": round(1e3 * float(np.mean([e.tip_rms for e in done])), 2)
+            if done
+            else None,
+            "energy_kj": round(float(np.mean([e.energy for e in done])) / 1e3, 3) if done else None,
         }
         print(json.dumps(row), flush=True)
 

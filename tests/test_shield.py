@@ -58,12 +58,30 @@ def test_the_push_is_zero_inside_and_opposes_each_limit():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"start": 1.0}, {"start": -0.1}, {"gain": -1.0}, {"horizon": float("nan")}, {"gain": "1"}],
+    [
+        {"start": 1.0},
+        {"start": -0.1},
+        {"gain": -1.0},
+        {"horizon": float("nan")},
+        {"gain": "1"},
+        {"gain": True},
+    ],
 )
 def test_bad_settings_name_the_field(kwargs):
     key = next(iter(kwargs))
     with pytest.raises(ValueError, match=f"shield {key}"):
         policies.JointLimitShield(Constant(np.zeros(7)), **kwargs)
+
+
+def test_numpy_settings_and_a_wrong_observation():
+    shield = policies.JointLimitShield(
+        Constant(np.zeros(7)), start=np.float32(0.9), gain=np.int64(1)
+    )
+    assert shield.start == pytest.approx(0.9) and shield.gain == 1.0
+    with pytest.raises(ValueError, match="observation: expected shape"):
+        shield.push(np.zeros((2, 10)))
+    with pytest.raises(ValueError, match="two shields"):
+        policies.load("ppo-torque+shield+shield")
 
 
 def test_only_torque_mode_policies_take_a_shield():

@@ -31,6 +31,7 @@ controller's settings)::
 from __future__ import annotations
 
 import json
+import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -251,24 +252,30 @@ SHIELD_SUFFIX = "+shield"
 class JointLimitShield:
     """A fixed joint-limit safety layer over a ``torque``-mode policy: a hand-designed rule
     between the policy and the actuators, not learned. It reads each joint's angle q and
-    rate q̇ from the observation and, where q or its prediction ``q + horizon * q̇`` lies in
-    the outer ``1 - start`` of the joint's range, adds to that joint's action (its torque
-    as a fraction of ``max_torque``) a push away from the limit that grows linearly from 0
-    at ``start`` to ``gain`` at the limit (and beyond it, before clipping to [-1, 1]). In
-    the normalised coordinate p = (2q - (upper + lower)) / (upper - lower) in [-1, 1]:
-    push = gain * (max(0, -min(p, p̂) - start) - max(0, max(p, p̂) - start)) / (1 - start)
-    with p̂ the prediction. Thrusters are untouched.
+    rate q̇ from the observation. In the normalised coordinate
+    p = (2q - (upper + lower)) / (upper - lower), in [-1, 1] over the joint's range, where p
+    or its prediction p̂ (of ``q + horizon * q̇``) is beyond ``±start`` (the outer
+    ``1 - start`` of the half-range at each end), it adds to that joint's action (its torque
+    as a fraction of ``max_torque``) a push away from the limit they near, growing linearly
+    from 0 at ``start`` to ``gain`` at the limit (and beyond it, before clipping to
+    [-1, 1]):
+    push = gain * (max(0, -min(p, p̂) - start) - max(0, max(p, p̂) - start)) / (1 - start).
+    (Where p and p̂ lie near opposite limits, a joint crossing its range within
+    ``horizon``, both terms count: the one of the limit it is heading for may win.)
+    Thrusters are untouched.
 
     Args:
         policy: the wrapped policy (``predict``; ``bind`` if it has one), acting in
             ``torque`` mode.
         start: where the push begins, as a fraction of the half-range, in [0, 1).
-        gain: the push at the limit, as a fraction of the joint's ``max_torque``, >= 0.
-        horizon: the look-ahead of the prediction, s, >= 0.
+        gain: the push at the limit, as a fraction of the joint's ``max_torque``, in
+            [0, 1000].
+        horizon: the look-ahead of the prediction, s, in [0, 10].
 
     ``env_kwargs``, ``metadata`` (with a ``shield`` entry) and ``folder`` are the wrapped
-    policy's. ``predict`` works on an environment of ``env_kwargs`` without ``bind``;
-    ``bind(env)`` reads the joint limits and the observation layout of another one.
+    policy's. Without ``bind``, ``predict`` takes the joint limits and the observation
+    layout of an environment made with ``env_kwargs`` (its ``model``, else
+    ``paper-planar``); ``bind(env)`` reads them from ``env``.
     """
 
     def __init__(
@@ -283,7 +290,8 @@ class JointLimitShield:
             ("gain", gain, lambda x: 0.0 <= x <= 1e3, "in [0, 1000]"),
             ("horizon", horizon, lambda x: 0.0 <= x <= 10.0, "in [0, 10] s"),
         ):
-            if not isinstance(value, (int, float)) or not np.isfinite(value) or not ok(value):
+            real = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+            if not real or not np.isfinite(value) or not ok(value):
                 raise ValueError(f"shield {key}: expected a number {form}, got {value!r}")
         self.policy = policy
         self.start, self.gain, self.horizon = float(start), float(gain), float(horizon)
@@ -300,7 +308,7 @@ class JointLimitShield:
         }
         self.folder = getattr(policy, "folder", None)
         self._predictor = policy
-        self._layout: tuple[slice, slice, np.ndarray, np.ndarray] | None = None
+        self._layout: tuple[int, slice, slice, np.ndarray, np.ndarray] | None = None
 
     def bind(self, env: Any) -> JointLimitShield:
         """The shield for ``env`` (a torque-mode uvms-gym environment or a wrapper)."""
@@ -313,13 +321,13 @@ class JointLimitShield:
         return bound
 
     @staticmethod
-    def _layout_of(batch: _core.Batch) -> tuple[slice, slice, np.ndarray, np.ndarray]:
+    def _layout_of(batch: _core.Batch) -> tuple[int, slice, slice, np.ndarray, np.ndarray]:
         where = {name: (start, length) for name, start, length in batch.obs_layout}
         (qs, n), (vs, _) = where["q"], where["qdot"]
         limits = np.asarray(batch.model.joint_limits, np.float64)
         mid = 0.5 * (limits[:, 0] + limits[:, 1])
         half = 0.5 * (limits[:, 1] - limits[:, 0])
-        return slice(qs, qs + n), slice(vs, vs + n), mid, half
+        return batch.obs_dim, slice(qs, qs + n), slice(vs, vs + n), mid, half
 
     def push(self, observation: np.ndarray) -> np.ndarray:
         """The shield's addition to the joint actions, (N, njoints) or (njoints,)."""
@@ -329,8 +337,10 @@ class JointLimitShield:
             env = UVMSVectorEnv(1, **self.env_kwargs)
             self._layout = self._layout_of(env.batch)
             env.close()
-        qs, vs, mid, half = self._layout
+        dim, qs, vs, mid, half = self._layout
         obs = np.asarray(observation, np.float64)
+        if obs.ndim not in (1, 2) or obs.shape[-1] != dim:
+            raise ValueError(f"observation: expected shape ({dim},) or (N, {dim}), got {obs.shape}")
         q, qd = obs[..., qs], obs[..., vs]
         p = (q - mid) / half
         ahead = (q + self.horizon * qd - mid) / half
@@ -443,10 +453,14 @@ SHIPPED: list[str] = shipped_names()
 def load(name: str | Path) -> MLPPolicy | JointLimitShield:
     """A shipped policy by name (one of :data:`SHIPPED`), or the exported policy of a
     ``uvms-gym train`` run directory (or any folder with ``policy.npz``/``policy.json``);
-    either name with ``+shield`` appended gives it inside the default
-    :class:`JointLimitShield` (torque-mode policies only)."""
-    if isinstance(name, str) and name.endswith(SHIELD_SUFFIX):
-        return JointLimitShield(load(name[: -len(SHIELD_SUFFIX)]))
+    either with ``+shield`` appended gives it inside the default :class:`JointLimitShield`
+    (learned torque-mode policies only, not the native baselines)."""
+    shielded = isinstance(name, str) and name.endswith(SHIELD_SUFFIX)
+    if shielded and not (Path(name) / "policy.npz").is_file():
+        inner = name[: -len(SHIELD_SUFFIX)]
+        if inner.endswith(SHIELD_SUFFIX):
+            raise ValueError(f"policy: {name!r} asks for two shields; expected one")
+        return JointLimitShield(load(inner))
     if isinstance(name, str) and name in SHIPPED:
         return MLPPolicy.from_files(SHIPPED_DIR / name, name)
     path = Path(name)

@@ -401,6 +401,11 @@ fn lane_groups_give_the_scalar_results_bit_for_bit() {
     };
     let residual = mode(uvms_core::ActionMode::Residual, &cfg);
     let nullspace = mode(uvms_core::ActionMode::Nullspace, &cfg);
+    // Three plant steps per controller period, each metered.
+    let residual3 = TaskConfig {
+        controller_substeps: 3,
+        ..residual.clone()
+    };
     // A residual of 0.02 of the motor's 1000 N m: the full-torque environments diverge, the
     // others (|action| <= 0.3) do not.
     let fragile_residual = TaskConfig {
@@ -413,7 +418,8 @@ fn lane_groups_give_the_scalar_results_bit_for_bit() {
         ("fragile", fragile(), &light),
         ("with the SMC's reference", paper.clone(), &smc),
         ("residual", paper.clone(), &residual),
-        ("nullspace", paper, &nullspace),
+        ("nullspace", paper.clone(), &nullspace),
+        ("residual, 3 plant steps per period", paper, &residual3),
         ("fragile residual", fragile(), &fragile_residual),
     ] {
         let scalar = outputs(&model, 100, 1, 40, cfg, false);

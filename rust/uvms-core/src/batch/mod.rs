@@ -65,6 +65,9 @@ pub struct Batch {
     power_scale: f64,
     /// Whether the plant steps run in lane groups where they can ([`Batch::set_lanes`]).
     lanes: bool,
+    /// Whether the model's environments can run in lane groups at all (planar, in still
+    /// water: the workers then have lane scratch).
+    lanes_apply: bool,
     lane_groups: std::sync::atomic::AtomicU64,
 }
 
@@ -255,6 +258,9 @@ impl Batch {
         for (i, m) in meta.iter_mut().enumerate() {
             m.rng = Pcg64Mcg::seed_from_u64(i as u64);
         }
+        // As `Worker::new` decides whether a worker has lane scratch.
+        let lanes_apply =
+            crate::dynamics::planar_lanes::LaneModel::pack([&model; crate::lanes::LANES]).is_some();
         Ok(Batch {
             sched,
             arrays: Arrays {
@@ -277,6 +283,7 @@ impl Batch {
             obs_high,
             power_scale,
             lanes: true,
+            lanes_apply,
             lane_groups: std::sync::atomic::AtomicU64::new(0),
         })
     }
@@ -552,7 +559,7 @@ impl Batch {
             obs_low: &self.obs_low,
             obs_high: &self.obs_high,
             power_scale: self.power_scale,
-            lanes: self.lanes,
+            lanes: self.lanes && self.lanes_apply,
             lane_groups: &self.lane_groups,
         };
         let od = self.obs_dim;
@@ -632,7 +639,7 @@ impl Batch {
             obs_low: &self.obs_low,
             obs_high: &self.obs_high,
             power_scale: self.power_scale,
-            lanes: self.lanes,
+            lanes: self.lanes && self.lanes_apply,
             lane_groups: &self.lane_groups,
         };
         let (nj, nd, nt) = (

@@ -269,14 +269,21 @@ fn step_group(sh: &Shared<'_>, w: &mut Worker, group: &mut [Option<Item<'_>>; LA
     let cfg = sh.cfg;
     let torque = cfg.action_mode == ActionMode::Torque;
     let ls = w.lanes.as_mut().expect("lane scratch");
+    // In the controller modes every controller must step its plant by RK4 with lane 0's
+    // timing (they are all built from one task, so they do).
+    let timing = items[0]
+        .0
+        .slots
+        .controller
+        .as_ref()
+        .map(|c| c.loop_config());
     let ready = items.iter().all(|(env, ..)| {
         !env.slots.meta.needs_reset
             && (torque
-                || env
-                    .slots
-                    .controller
-                    .as_ref()
-                    .is_some_and(|c| c.loop_config().integrator == Integrator::Rk4))
+                || env.slots.controller.as_ref().is_some_and(|c| {
+                    let lc = c.loop_config();
+                    lc.integrator == Integrator::Rk4 && Some(lc) == timing
+                }))
     }) && ls.model.refill(std::array::from_fn(|l| &*items[l].0.model));
     if !ready {
         for (env, act, row) in items {
@@ -368,6 +375,10 @@ fn controlled_group(
     let h = lc.control_dt / n as f64;
     let mut ok = [true; LANES];
     for period in 0..sh.cfg.inner_steps() {
+        if !ok.contains(&true) {
+            // Every lane has failed: the rest of the step would not be read.
+            break;
+        }
         for (l, ((env, act, _), lw)) in items.iter_mut().zip(workers.iter_mut()).enumerate() {
             if ok[l] {
                 let cl = env.slots.controller.as_mut().expect("a controller");
