@@ -90,6 +90,23 @@ impl Stepper {
         }
     }
 
+    /// Every buffer back to its value from [`Self::new`] (see [`Data::clear`]): for a saved
+    /// copy that does not depend on the steps taken before.
+    pub fn clear(&mut self) {
+        self.data.clear();
+        for k in &mut self.k {
+            k.pos = Vector3::zeros();
+            k.att = Vector4::zeros();
+            k.q.fill(0.0);
+            k.zeta.fill(0.0);
+        }
+        self.tmp.position = Vector3::zeros();
+        self.tmp.attitude = UnitQuaternion::identity();
+        self.tmp.q.fill(0.0);
+        self.tmp.zeta.fill(0.0);
+        self.planar = false;
+    }
+
     /// Time derivative of `s` under constant generalised force `tau` into `k[idx]`.
     pub(crate) fn derivative(
         model: &Model,

@@ -457,3 +457,39 @@ fn lane_groups_give_the_scalar_results_bit_for_bit() {
         }
     }
 }
+
+#[test]
+fn a_saved_state_does_not_depend_on_the_lanes() {
+    // The controllers' own plant-stepping scratch is left as it was by a step on lanes;
+    // it is saved cleared, so the state's bytes are the same with lanes on or off.
+    for mode in [
+        uvms_core::ActionMode::Residual,
+        uvms_core::ActionMode::Nullspace,
+    ] {
+        let cfg = TaskConfig {
+            episode_seconds: 0.2,
+            action_mode: mode,
+            ..TaskConfig::default()
+        };
+        let bytes = |lanes: bool| {
+            let model = Model::preset("paper-planar").unwrap();
+            let mut b = Batch::new(model, cfg.clone(), 16, 1, Autoreset::SameStep).unwrap();
+            b.set_lanes(lanes);
+            let mut bufs = Bufs::new(&b);
+            let seeds: Vec<Option<u64>> = (0..16).map(|i| Some(40 + i as u64)).collect();
+            b.reset(&seeds, None, &mut bufs.obs, &mut bufs.info)
+                .unwrap();
+            let na = b.action_dim();
+            for k in 0..12 {
+                let acts: Vec<f32> = (0..16).flat_map(|i| action(i, k, na)).collect();
+                bufs.step(&mut b, &acts);
+            }
+            assert_eq!(b.lane_groups() > 0, lanes);
+            b.state().to_bytes().unwrap()
+        };
+        assert!(
+            bytes(true) == bytes(false),
+            "{mode:?}: the state bytes differ"
+        );
+    }
+}

@@ -388,9 +388,9 @@ fn drive(model: &Model, c: &mut dyn Controller, periods: usize, plant_state: &mu
 }
 
 /// `save` then `load` into a controller built the same way gives an identical controller
-/// (every field, caches included: their `Debug` text, which prints floats exactly), and
-/// both then produce the same outputs bit for bit: for the general loop and both fixed
-/// backends.
+/// (every saved field, caches included, bit for bit; the plant stepper's scratch is saved
+/// cleared), and both then produce the same outputs bit for bit: for the general loop and
+/// both fixed backends.
 #[test]
 fn a_loaded_controller_continues_bit_identically() {
     for name in ["paper-planar", "paper-6dof"] {
@@ -419,11 +419,8 @@ fn a_loaded_controller_continues_bit_identically() {
                 "{name}: a fresh one differs"
             );
             b.load(&bytes).unwrap();
-            assert_eq!(
-                format!("{a:?}"),
-                format!("{b:?}"),
-                "{name} fixed={fixed_form}"
-            );
+            // Every saved field (all but the plant stepper's scratch) the same, exactly.
+            assert_eq!(bytes, b.save().unwrap(), "{name} fixed={fixed_form}");
             let mut s2 = s.clone();
             drive(&model, a.as_mut(), 30, &mut s);
             drive(&model, b.as_mut(), 30, &mut s2);

@@ -220,7 +220,12 @@ impl Controller for ClosedLoop {
         Box::new(self.clone())
     }
     fn save(&self) -> Result<Vec<u8>, String> {
-        save_bytes(self)
+        // The plant stepper and q̇₀ are scratch, and a step on lanes leaves them as they
+        // were: saved cleared, so the bytes do not depend on how the steps ran.
+        let mut saved = self.clone();
+        saved.stepper.clear();
+        saved.qdot0.fill(0.0);
+        save_bytes(&saved)
     }
     fn load(&mut self, bytes: &[u8]) -> Result<(), String> {
         load_bytes(self, bytes)

@@ -60,4 +60,29 @@ impl Data {
             planar: PlanarData::new(nb),
         }
     }
+
+    /// Every buffer back to its value from [`Self::new`] (the sizes kept): scratch holds
+    /// nothing a computation reads before writing, so this only makes a saved copy
+    /// independent of what ran before (allocates the planar scratch anew).
+    pub fn clear(&mut self) {
+        self.local.fill(Pose::identity());
+        self.world.fill(Pose::identity());
+        for v in [&mut self.vel, &mut self.acc, &mut self.force] {
+            v.fill(Vector6::zeros());
+        }
+        self.composite.fill(Matrix6::zeros());
+        for m in [&mut self.mass_full, &mut self.mass, &mut self.chol] {
+            m.fill(0.0);
+        }
+        for v in [
+            &mut self.bias,
+            &mut self.tau_full,
+            &mut self.zeta_full,
+            &mut self.zeta_dot_full,
+            &mut self.rhs,
+        ] {
+            v.fill(0.0);
+        }
+        self.planar = PlanarData::new(self.local.len());
+    }
 }

@@ -906,7 +906,11 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
     }
 
     fn save(&self) -> Result<Vec<u8>, String> {
-        crate::control::save_bytes(self)
+        // As `ClosedLoop`'s: the plant stepper and q̇₀ saved cleared.
+        let mut saved = self.clone();
+        saved.stepper.clear();
+        saved.qdot0.fill(0.0);
+        crate::control::save_bytes(&saved)
     }
 
     fn load(&mut self, bytes: &[u8]) -> Result<(), String> {
