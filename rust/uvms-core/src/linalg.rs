@@ -3,7 +3,23 @@
 //! resolution). nalgebra's `Cholesky` takes a square root per pivot, and its `UDU` has
 //! neither a solve nor a definiteness check, hence this one (about 40 lines).
 
+use crate::lanes::Arith;
 use nalgebra::SMatrix;
+
+/// The cofactors [c₀₀, c₀₁, c₀₂, c₁₁, c₁₂, c₂₂] and the determinant of the symmetric 3 x 3
+/// matrix with lower triangle [a₀₀, a₁₀, a₂₀, a₁₁, a₂₁, a₂₂] (for `f64` and the lanes).
+#[inline(always)]
+pub(crate) fn cofactors3<T: Arith>(lower: [T; 6]) -> ([T; 6], T) {
+    let [a00, a01, a02, a11, a12, a22] = lower;
+    let c00 = a11 * a22 - a12 * a12;
+    let c01 = a02 * a12 - a01 * a22;
+    let c02 = a01 * a12 - a02 * a11;
+    let c11 = a00 * a22 - a02 * a02;
+    let c12 = a01 * a02 - a00 * a12;
+    let c22 = a00 * a11 - a01 * a01;
+    let det = a00 * c00 + a01 * c01 + a02 * c02;
+    ([c00, c01, c02, c11, c12, c22], det)
+}
 
 /// A = L D Lᵀ of a symmetric positive definite M x M matrix (unit lower L, D > 0).
 #[derive(Clone, Copy, Debug)]
@@ -128,20 +144,20 @@ impl<const M: usize> SpdFactor<M> {
         if M != 3 {
             return Ldlt::new(a).map(Self::Ldlt);
         }
-        let (a00, a01, a02) = (a[(0, 0)], a[(1, 0)], a[(2, 0)]);
-        let (a11, a12, a22) = (a[(1, 1)], a[(2, 1)], a[(2, 2)]);
-        let c00 = a11 * a22 - a12 * a12;
-        let c01 = a02 * a12 - a01 * a22;
-        let c02 = a01 * a12 - a02 * a11;
-        let c11 = a00 * a22 - a02 * a02;
-        let c12 = a01 * a02 - a00 * a12;
-        let c22 = a00 * a11 - a01 * a01;
-        let det = a00 * c00 + a01 * c01 + a02 * c02;
+        let lower = [
+            a[(0, 0)],
+            a[(1, 0)],
+            a[(2, 0)],
+            a[(1, 1)],
+            a[(2, 1)],
+            a[(2, 2)],
+        ];
+        let (cofactors, det) = cofactors3(lower);
+        let (a00, c22) = (lower[0], cofactors[5]);
         let inv_det = 1.0 / det;
         // The determinant is a cube of the entries, so the form holds only while det,
         // 1/det and every cofactor are finite and normal (entries within about 1e±100);
         // outside that LDLᵀ decides and solves. Written so that NaN fails.
-        let cofactors = [c00, c01, c02, c11, c12, c22];
         if !(det.is_normal() && inv_det.is_normal() && cofactors.iter().all(|c| c.is_finite())) {
             return Ldlt::new(a).map(Self::Ldlt);
         }

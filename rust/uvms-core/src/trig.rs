@@ -2,6 +2,8 @@
 //! its arguments allow: a cache of sin/cos for angles that move little between calls, and
 //! small-angle series of atan2 and asin (each falls back to libm outside its range).
 
+use crate::lanes::Arith;
+
 /// sin and cos of `K` angles, each near the value last computed in full: by the angle
 /// addition formulas with a Taylor series for the small difference d (|d| ≤ 1/16, series
 /// truncated below 1e-20), equal to `sin_cos` to rounding. The controller's resolutions of
@@ -37,19 +39,7 @@ impl<const K: usize> TrigCache<K> {
     pub fn sin_cos(&mut self, k: usize, x: f64) -> (f64, f64) {
         let d = x - self.angle[k];
         if d.abs() <= 0.0625 {
-            let d2 = d * d;
-            // sin d to d⁹/9! and cos d to d¹⁰/10! (the next terms are below 2⁻⁶⁰ of the
-            // results for |d| ≤ 1/16), by Estrin's scheme in d²: this is where the
-            // kinematics of each resolution start, on the reference's critical path.
-            let d4 = d2 * d2;
-            let d8 = d4 * d4;
-            let sd = d
-                * ((1.0 - d2 * (1.0 / 6.0))
-                    + d4 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))
-                    + d8 * (1.0 / 362880.0));
-            let cd = (1.0 - d2 * 0.5)
-                + d4 * (1.0 / 24.0 - d2 * (1.0 / 720.0))
-                + d8 * (1.0 / 40320.0 - d2 * (1.0 / 3628800.0));
+            let (sd, cd) = sin_cos_series(d);
             let (sa, ca) = (self.sin[k], self.cos[k]);
             (sa * cd + ca * sd, ca * cd - sa * sd)
         } else {
@@ -60,6 +50,56 @@ impl<const K: usize> TrigCache<K> {
             (s, c)
         }
     }
+
+    /// Slot `k`'s cached (angle, sin, cos) (for the lanes, which keep a copy).
+    #[inline(always)]
+    pub(crate) fn slot(&self, k: usize) -> (f64, f64, f64) {
+        (self.angle[k], self.sin[k], self.cos[k])
+    }
+
+    /// Set slot `k` to (angle, sin, cos), as [`Self::slot`] returns them.
+    #[inline(always)]
+    pub(crate) fn set_slot(&mut self, k: usize, (angle, sin, cos): (f64, f64, f64)) {
+        self.angle[k] = angle;
+        self.sin[k] = sin;
+        self.cos[k] = cos;
+    }
+}
+
+/// (sin d, cos d) for |d| ≤ 1/16: sin d to d⁹/9! and cos d to d¹⁰/10! (the next terms are
+/// below 2⁻⁶⁰ of the results), by Estrin's scheme in d²: this is where the kinematics of
+/// each resolution start, on the reference's critical path.
+#[inline(always)]
+pub(crate) fn sin_cos_series<T: Arith>(d: T) -> (T, T) {
+    let one = T::from(1.0);
+    let d2 = d * d;
+    let d4 = d2 * d2;
+    let d8 = d4 * d4;
+    let sd = d
+        * ((one - d2 * (1.0 / 6.0))
+            + d4 * (T::from(1.0 / 120.0) - d2 * (1.0 / 5040.0))
+            + d8 * (1.0 / 362880.0));
+    let cd = (one - d2 * 0.5)
+        + d4 * (T::from(1.0 / 24.0) - d2 * (1.0 / 720.0))
+        + d8 * (T::from(1.0 / 40320.0) - d2 * (1.0 / 3628800.0));
+    (sd, cd)
+}
+
+/// atan x for |x| ≤ 1/16: the odd series to x¹³ by Estrin's scheme in x² (depth 3
+/// multiplications instead of Horner's 6: this sits on the resolver's critical path,
+/// task error → ζ_d).
+#[inline(always)]
+pub(crate) fn atan_series<T: Arith>(x: T) -> T {
+    let one = T::from(1.0);
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    let p01 = one - x2 * (1.0 / 3.0);
+    let p23 = T::from(1.0 / 5.0) - x2 * (1.0 / 7.0);
+    let p45 = T::from(1.0 / 9.0) - x2 * (1.0 / 11.0);
+    let q0 = p01 + x4 * p23;
+    let q1 = p45 + x4 * (1.0 / 13.0);
+    x * (q0 + x8 * q1)
 }
 
 /// The rotation angle about y of a rotation about y from its (cos, sin) = (R₀₀, R₀₂), as
@@ -72,18 +112,7 @@ impl<const K: usize> TrigCache<K> {
 #[inline]
 pub fn angle(c: f64, s: f64) -> f64 {
     if c > 0.0 && s.abs() <= 0.0625 * c {
-        let x = s / c;
-        let x2 = x * x;
-        // Estrin's scheme in x² (depth 3 multiplications instead of Horner's 6: this sits
-        // on the resolver's critical path, task error → ζ_d).
-        let x4 = x2 * x2;
-        let x8 = x4 * x4;
-        let p01 = 1.0 - x2 * (1.0 / 3.0);
-        let p23 = 1.0 / 5.0 - x2 * (1.0 / 7.0);
-        let p45 = 1.0 / 9.0 - x2 * (1.0 / 11.0);
-        let q0 = p01 + x4 * p23;
-        let q1 = p45 + x4 * (1.0 / 13.0);
-        x * (q0 + x8 * q1)
+        atan_series(s / c)
     } else {
         s.atan2(c)
     }

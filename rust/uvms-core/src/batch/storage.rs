@@ -423,12 +423,15 @@ fn controlled_group(
                 }
             }
         }
-        for (l, (env, ..)) in items.iter_mut().enumerate() {
-            if ok[l] {
-                let line = env.slots.meta.line;
-                let cl = env.slots.controller.as_mut().expect("a controller");
-                ok[l] = cl.end_period(sh.nominal, &line).is_ok();
-            }
+        {
+            // The reference advance, on lanes where the controllers allow it.
+            let mut it = items.iter_mut();
+            let lanes = std::array::from_fn(|_| {
+                let slots = &mut it.next().expect("a lane").0.slots;
+                let cl = slots.controller.as_mut().expect("a controller");
+                (cl.as_mut(), &slots.meta.line)
+            });
+            let _rare = crate::control::fixed::end_periods(sh.nominal, lanes, &mut ok);
         }
     }
     let energy = {

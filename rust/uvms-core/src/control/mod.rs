@@ -121,6 +121,12 @@ pub trait Controller: Send + Sync + std::fmt::Debug {
     /// (ζ_d, ζ̇_d) of the current reference (ndof each).
     fn desired_zeta(&self) -> (&[f64], &[f64]);
     fn boxed_clone(&self) -> Box<dyn Controller>;
+    /// The controller as `Any`, for code that runs several of one concrete type together
+    /// (the lanes' reference advance of [`crate::control::fixed`]); `None` if it has no
+    /// such path.
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
+        None
+    }
     /// Its whole state (reference, caches, outputs, energy) as bytes: [`Self::load`] on a
     /// controller built the same way (same model and settings) makes it continue
     /// bit-identically.

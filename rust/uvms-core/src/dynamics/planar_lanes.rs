@@ -26,18 +26,18 @@ const ZERO: F64s = F64s([0.0; LANES]);
 
 /// [`Pose2`] per lane.
 #[derive(Clone, Copy, Debug, Default)]
-struct LPose {
-    r00: F64s,
-    r02: F64s,
-    r20: F64s,
-    r22: F64s,
-    px: F64s,
-    pz: F64s,
+pub(crate) struct LPose {
+    pub r00: F64s,
+    pub r02: F64s,
+    pub r20: F64s,
+    pub r22: F64s,
+    pub px: F64s,
+    pub pz: F64s,
 }
 
 impl LPose {
     #[inline(always)]
-    fn splat(p: &Pose2) -> Self {
+    pub(crate) fn splat(p: &Pose2) -> Self {
         Self {
             r00: F64s::splat(p.r00),
             r02: F64s::splat(p.r02),
@@ -48,9 +48,32 @@ impl LPose {
         }
     }
 
+    /// A joint's pose in its parent at rotation (sin, cos) = (`s`, `c`) about ±y: its
+    /// origin `origin`, or the offset `offset` of an origin without rotation (the
+    /// composition with its products by 1 and 0 written out), as `planar::update_with`.
+    #[inline(always)]
+    pub(crate) fn joint(offset: Option<(f64, f64)>, origin: &Pose2, s: F64s, c: F64s) -> LPose {
+        let joint = LPose {
+            r00: c,
+            r02: s,
+            r20: -s,
+            r22: c,
+            px: ZERO,
+            pz: ZERO,
+        };
+        match offset {
+            Some((px, pz)) => LPose {
+                px: F64s::splat(px),
+                pz: F64s::splat(pz),
+                ..joint
+            },
+            None => LPose::splat(origin).compose(&joint),
+        }
+    }
+
     /// [`Pose2::compose`].
     #[inline(always)]
-    fn compose(&self, c: &LPose) -> LPose {
+    pub(crate) fn compose(&self, c: &LPose) -> LPose {
         LPose {
             r00: self.r00 * c.r00 + self.r02 * c.r20,
             r02: self.r00 * c.r02 + self.r02 * c.r22,
@@ -356,22 +379,7 @@ pub fn update(model: &LaneModel, data: &mut LaneData, vehicle: &LaneVehicle, q: 
         for l in 0..LANES {
             (s.0[l], c.0[l]) = arg.0[l].sin_cos();
         }
-        let joint = LPose {
-            r00: c,
-            r02: s,
-            r20: -s,
-            r22: c,
-            px: ZERO,
-            pz: ZERO,
-        };
-        let local = match j.offset {
-            Some((px, pz)) => LPose {
-                px: F64s::splat(px),
-                pz: F64s::splat(pz),
-                ..joint
-            },
-            None => LPose::splat(&j.origin).compose(&joint),
-        };
+        let local = LPose::joint(j.offset, &j.origin, s, c);
         p[k + 1].world = p[k].world.compose(&local);
         p[k + 1].local = local;
     }

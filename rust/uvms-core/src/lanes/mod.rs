@@ -14,6 +14,28 @@ pub mod stepper;
 
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
+/// The arithmetic that `f64` and [`F64s`] share, for code written once for both (the
+/// same IEEE operations in the same order, so each lane is the scalar result).
+pub(crate) trait Arith:
+    Copy
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Mul<f64, Output = Self>
+    + From<f64>
+{
+}
+
+impl<T> Arith for T where
+    T: Copy
+        + std::ops::Add<Output = T>
+        + std::ops::Sub<Output = T>
+        + std::ops::Mul<Output = T>
+        + std::ops::Mul<f64, Output = T>
+        + From<f64>
+{
+}
+
 /// Environments per lane group: 8 f64 fill one AVX-512 register (two AVX2 ones).
 pub const LANES: usize = 8;
 
@@ -42,6 +64,13 @@ pub fn build<T: Copy + Default, const K: usize>(mut f: impl FnMut(usize) -> T) -
 impl Default for F64s {
     fn default() -> Self {
         Self::splat(0.0)
+    }
+}
+
+impl From<f64> for F64s {
+    #[inline(always)]
+    fn from(x: f64) -> Self {
+        Self::splat(x)
     }
 }
 

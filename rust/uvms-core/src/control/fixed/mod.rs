@@ -16,8 +16,11 @@
 //! and the final re-resolution of the general code (which only restores its scratch) is
 //! skipped. None of this changes a result: each is the same function of the same inputs.
 
+mod lanes;
 pub mod planar;
 pub mod spatial;
+
+pub(crate) use lanes::end_periods;
 
 use crate::control::redundancy::{ramp, IndexValue, IndexWeights};
 use crate::control::smc::{apply_actuators, K2Rule};
@@ -141,6 +144,10 @@ pub trait Backend<const N: usize>:
     /// Forget any values cached from earlier calls (a new episode).
     fn clear_caches(&mut self) {}
 
+    /// Reset the buffers that every call writes before it reads them (for a saved copy
+    /// that does not depend on what ran before).
+    fn clear_scratch(&mut self) {}
+
     /// The SMC's nominal-model terms at the plant state (`pose`, `q`, ζ) for ζ_r, ζ̇_r.
     #[allow(clippy::too_many_arguments)]
     fn dynamics(
@@ -180,8 +187,11 @@ impl<const J: usize> CfgRate<J> {
     }
 }
 
+/// The stage times of RK4, as fractions of the step.
+const C: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
+
 /// The settings of [`crate::control::redundancy::ResolverConfig`] in fixed form.
-#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
 struct Resolver<const N: usize, const M: usize, const J: usize> {
     kappa: f64,
     task_gain: f64,
@@ -551,14 +561,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         trajectory: &TipTrajectory,
         dt: f64,
     ) -> Result<(), ControlError> {
-        let by_step = if self.max_step > 0.0 {
-            (dt / self.max_step).ceil() as usize
-        } else {
-            1
-        };
-        let n = self.substeps.max(by_step).max(1);
-        let h = dt / n as f64;
-        const C: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
+        let (n, h) = self.reference_steps(dt);
         for _ in 0..n {
             let t = self.t;
             let x = self.x;
@@ -577,17 +580,33 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
                 k[stage] = self.rate(&at, &z);
             }
             self.zeta_d_fresh = false;
-            let [k1, k2, k3, k4] = k;
-            let c = h / 6.0;
-            self.x.pos += (k1.pos + k2.pos * 2.0 + k3.pos * 2.0 + k4.pos) * c;
-            let att = self.x.att.coords + (k1.att + k2.att * 2.0 + k3.att * 2.0 + k4.att) * c;
-            self.x.att = UnitQuaternion::new_normalize(Quaternion::from(att));
-            for i in 0..J {
-                self.x.q[i] += c * (k1.q[i] + 2.0 * k2.q[i] + 2.0 * k3.q[i] + k4.q[i]);
-            }
+            Self::rk4_combine(&mut self.x, &k, h);
             self.t = t + h;
         }
         self.finish(model, trajectory)
+    }
+
+    /// The number of RK4 steps and their length for a reference advance of `dt`.
+    fn reference_steps(&self, dt: f64) -> (usize, f64) {
+        let by_step = if self.max_step > 0.0 {
+            (dt / self.max_step).ceil() as usize
+        } else {
+            1
+        };
+        let n = self.substeps.max(by_step).max(1);
+        (n, dt / n as f64)
+    }
+
+    /// `x` advanced by one RK4 step of `h` with stage rates `k`.
+    fn rk4_combine(x: &mut Cfg<J>, k: &[CfgRate<J>; 4], h: f64) {
+        let [k1, k2, k3, k4] = k;
+        let c = h / 6.0;
+        x.pos += (k1.pos + k2.pos * 2.0 + k3.pos * 2.0 + k4.pos) * c;
+        let att = x.att.coords + (k1.att + k2.att * 2.0 + k3.att * 2.0 + k4.att) * c;
+        x.att = UnitQuaternion::new_normalize(Quaternion::from(att));
+        for i in 0..J {
+            x.q[i] += c * (k1.q[i] + 2.0 * k2.q[i] + 2.0 * k3.q[i] + k4.q[i]);
+        }
     }
 
     /// ζ_d and ζ̇_d (central difference along the flow) at the reference (x, t).
@@ -776,11 +795,8 @@ impl<const N: usize, const M: usize, const J: usize> Resolver<N, M, J> {
             j2 += 0.5 * self.w2[j] * qj * qj + 0.5 * self.buffer_weight * a * a;
             g[nf + j] += (self.w2[j] * qj + self.buffer_weight * a * da) * 2.0 * inv_span;
         }
-        let (roll, pitch) = (k.roll, k.pitch);
-        let j3 = 0.5 * (self.w3[0] * roll * roll + self.w3[1] * pitch * pitch);
-        if self.w3[0] != 0.0 || self.w3[1] != 0.0 {
-            let gw =
-                k.euler_rate.transpose() * Vector3::new(self.w3[0] * roll, self.w3[1] * pitch, 0.0);
+        let (j3, gw) = self.attitude_term(k.roll, k.pitch, &k.euler_rate);
+        if let Some(gw) = gw {
             for kk in 0..nf {
                 let i = self.free[kk];
                 if i >= 3 {
@@ -789,6 +805,24 @@ impl<const N: usize, const M: usize, const J: usize> Resolver<N, M, J> {
             }
         }
         (IndexValue { j1, j2, j3 }, g)
+    }
+
+    /// J_p3 at (`roll`, `pitch`) and, when its weights are not zero, its gradient with
+    /// respect to ω (body frame) through the Euler-rate map `euler_rate`.
+    #[inline]
+    fn attitude_term(
+        &self,
+        roll: f64,
+        pitch: f64,
+        euler_rate: &Matrix3<f64>,
+    ) -> (f64, Option<Vector3<f64>>) {
+        let j3 = 0.5 * (self.w3[0] * roll * roll + self.w3[1] * pitch * pitch);
+        if self.w3[0] != 0.0 || self.w3[1] != 0.0 {
+            let w = Vector3::new(self.w3[0] * roll, self.w3[1] * pitch, 0.0);
+            (j3, Some(euler_rate.transpose() * w))
+        } else {
+            (j3, None)
+        }
     }
 }
 
@@ -905,11 +939,23 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         Box::new(self.clone())
     }
 
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
+        Some(self)
+    }
+
     fn save(&self) -> Result<Vec<u8>, String> {
         // As `ClosedLoop`'s: the plant stepper and q̇₀ saved cleared.
+        // The task kinematics and the backend's buffers are scratch too (every resolution
+        // writes them before reading), and the lanes' reference advance leaves them as
+        // they were ([`lanes`]).
         let mut saved = self.clone();
         saved.stepper.clear();
         saved.qdot0.fill(0.0);
+        saved.kin = TaskKinematics {
+            attitude: self.kin.attitude,
+            ..TaskKinematics::default()
+        };
+        saved.backend.clear_scratch();
         crate::control::save_bytes(&saved)
     }
 

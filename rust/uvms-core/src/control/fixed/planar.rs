@@ -16,24 +16,24 @@ use nalgebra::{Matrix3, SVector, UnitQuaternion, Vector3};
 /// In-plane kinematics and dynamics, with the per-model constants precomputed.
 #[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
 pub struct Planar {
-    data: Data,
-    trig: TrigCache<{ planar::MAX_BODIES }>,
+    pub(super) data: Data,
+    pub(super) trig: TrigCache<{ planar::MAX_BODIES }>,
     /// The tool frame in the last link's frame.
-    tip: Pose2,
+    pub(super) tip: Pose2,
     /// The y coordinate of the tool frame relative to the vehicle's (rotations about y do
     /// not change it).
-    tip_y: f64,
+    pub(super) tip_y: f64,
     /// Per body k, with f_k = m_k / M and g_k = V_k / V (M, V the model's totals; V = 0
     /// gives g = 0) and c_k, b_k its in-plane centres of gravity and buoyancy in its frame:
     /// e_k = f_k c_k − g_k b_k (x, z) and w_k = f_k − g_k. Body k's share of
     /// r_CG − r_CB is then R_k e_k + w_k p_k (one point per body, not two).
-    centre: [(f64, f64); planar::MAX_BODIES],
-    weight: [f64; planar::MAX_BODIES],
+    pub(super) centre: [(f64, f64); planar::MAX_BODIES],
+    pub(super) weight: [f64; planar::MAX_BODIES],
     /// Σ_{k ≥ i} w_k, the weight of the subtree of body i.
-    subtree_weight: [f64; planar::MAX_BODIES],
+    pub(super) subtree_weight: [f64; planar::MAX_BODIES],
     /// The y coordinate of r_CG − r_CB relative to the vehicle (a model constant).
-    d_y: f64,
-    buoyant: bool,
+    pub(super) d_y: f64,
+    pub(super) buoyant: bool,
 }
 
 impl Planar {
@@ -86,6 +86,18 @@ impl Planar {
         }
     }
 
+    /// Whether `other` has the same per-model constants (it was built for the same
+    /// model), whatever its caches and buffers hold.
+    pub(super) fn same_constants(&self, other: &Self) -> bool {
+        self.tip == other.tip
+            && self.tip_y == other.tip_y
+            && self.centre == other.centre
+            && self.weight == other.weight
+            && self.subtree_weight == other.subtree_weight
+            && self.d_y == other.d_y
+            && self.buoyant == other.buoyant
+    }
+
     /// In-plane poses of every body for (`pose`, `q`) (the attitude must be a pure pitch:
     /// the planar reference and plant keep it one exactly), relative to the parents too if
     /// `LOCAL` (the dynamics need them, the task kinematics do not); returns the attitude
@@ -112,6 +124,10 @@ impl Planar {
 impl<const N: usize> Backend<N> for Planar {
     fn clear_caches(&mut self) {
         self.trig = TrigCache::new();
+    }
+
+    fn clear_scratch(&mut self) {
+        self.data.clear();
     }
 
     fn task(
@@ -201,34 +217,7 @@ impl<const N: usize> Backend<N> for Planar {
         if !out.attitude {
             return;
         }
-        // Roll and pitch as `redundancy::roll_pitch` gives them for a rotation about y by θ:
-        // roll 0 (π past ±90°, with the ZYX pitch then π − θ), and the Euler-rate map at
-        // them from the matrix entries (sin roll = 0, cos roll = ±1, cos pitch = |R₂₂|).
-        // atan2(±0, r22) without the call: ±0 for r22 > 0 (or +0), ±π for r22 < 0 (or −0).
-        let (r21, r22) = (rot[(2, 1)], rot[(2, 2)]);
-        out.roll = if r21 == 0.0 && !r22.is_nan() {
-            if r22 > 0.0 || (r22 == 0.0 && r22.is_sign_positive()) {
-                r21
-            } else {
-                std::f64::consts::PI.copysign(r21)
-            }
-        } else {
-            r21.atan2(r22)
-        };
-        out.pitch = -asin(rot[(2, 0)].clamp(-1.0, 1.0));
-        let c_roll = if rot[(2, 2)] < 0.0 { -1.0 } else { 1.0 };
-        let (c_pitch, s_pitch) = (rot[(2, 2)].abs(), -rot[(2, 0)]);
-        out.euler_rate = Matrix3::new(
-            1.0,
-            0.0,
-            c_roll * s_pitch / c_pitch,
-            0.0,
-            c_roll,
-            0.0,
-            0.0,
-            0.0,
-            c_roll / c_pitch,
-        );
+        (out.roll, out.pitch, out.euler_rate) = attitude(&rot);
     }
 
     fn pose_error(
@@ -292,4 +281,40 @@ impl<const N: usize> Backend<N> for Planar {
         planar::crba(model, &mut self.data);
         out.mass.copy_from(&self.data.mass);
     }
+}
+
+/// Roll, pitch and the Euler-rate map of the pure-pitch attitude matrix `rot`, as
+/// [`crate::control::redundancy::roll_pitch`] and
+/// [`crate::control::redundancy::euler_rate_matrix`] give them.
+#[inline]
+pub(super) fn attitude(rot: &Matrix3<f64>) -> (f64, f64, Matrix3<f64>) {
+    // Roll and pitch as `redundancy::roll_pitch` gives them for a rotation about y by θ:
+    // roll 0 (π past ±90°, with the ZYX pitch then π − θ), and the Euler-rate map at
+    // them from the matrix entries (sin roll = 0, cos roll = ±1, cos pitch = |R₂₂|).
+    // atan2(±0, r22) without the call: ±0 for r22 > 0 (or +0), ±π for r22 < 0 (or −0).
+    let (r21, r22) = (rot[(2, 1)], rot[(2, 2)]);
+    let roll = if r21 == 0.0 && !r22.is_nan() {
+        if r22 > 0.0 || (r22 == 0.0 && r22.is_sign_positive()) {
+            r21
+        } else {
+            std::f64::consts::PI.copysign(r21)
+        }
+    } else {
+        r21.atan2(r22)
+    };
+    let pitch = -asin(rot[(2, 0)].clamp(-1.0, 1.0));
+    let c_roll = if rot[(2, 2)] < 0.0 { -1.0 } else { 1.0 };
+    let (c_pitch, s_pitch) = (rot[(2, 2)].abs(), -rot[(2, 0)]);
+    let euler_rate = Matrix3::new(
+        1.0,
+        0.0,
+        c_roll * s_pitch / c_pitch,
+        0.0,
+        c_roll,
+        0.0,
+        0.0,
+        0.0,
+        c_roll / c_pitch,
+    );
+    (roll, pitch, euler_rate)
 }

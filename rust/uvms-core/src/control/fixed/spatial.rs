@@ -65,6 +65,10 @@ pub fn pose_error(
 }
 
 impl<const N: usize> Backend<N> for Spatial {
+    fn clear_scratch(&mut self) {
+        self.data.clear();
+    }
+
     fn task(
         &mut self,
         model: &Model,
