@@ -117,7 +117,7 @@ fn agree<const N: usize, const J: usize>(
                 && l.substeps == first.substeps
                 && l.fd_step == first.fd_step
                 && l.kin.attitude == first.kin.attitude
-                && l.backend.same_constants(b)
+                && l.backend.same_constants(b, J + 1)
         })
 }
 
@@ -313,17 +313,21 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
             jd[col] = [a * (sz - pz[i] * sw), ZERO, -a * (sx - px[i] * sw)];
         }
         let vt: [F64s; 3] = build(|a| inp.twist[a] + r.task_gain * error[a]);
-        let mut jjt = [[ZERO; 3]; 3];
-        for col in &jac {
-            for b in 0..3 {
-                for a in 0..3 {
-                    jjt[a][b] += col[a] * col[b];
+        // J Jᵀ's lower triangle [a₀₀, a₁₀, a₂₀, a₁₁, a₂₁, a₂₂] (the scalar code computes
+        // the upper one too, with the same products). Columns 0 and 1 (surge and heave)
+        // have no ω_y row: their products with it are ±0, which leave the +0 sum +0, so
+        // they are skipped.
+        const PAIRS: [(usize, usize); 6] = [(0, 0), (1, 0), (2, 0), (1, 1), (2, 1), (2, 2)];
+        let mut lower = [ZERO; 6];
+        for (c, col) in jac.iter().enumerate() {
+            for (acc, &(a, b)) in lower.iter_mut().zip(&PAIRS) {
+                if c >= 2 || a < 2 {
+                    *acc += col[a] * col[b];
                 }
             }
         }
         // `SpdFactor::new` for M = 3, its adjugate form; the other outcomes are rare.
-        let a00 = jjt[0][0];
-        let lower = [a00, jjt[1][0], jjt[2][0], jjt[1][1], jjt[2][1], jjt[2][2]];
+        let a00 = lower[0];
         let (cof, det) = crate::linalg::cofactors3(lower);
         let [c00, c01, c02, c11, c12, c22] = cof;
         let inv_det = 1.0 / det;
@@ -408,6 +412,16 @@ fn advance<const N: usize, const J: usize>(
     });
     let mut st = Run {
         trig: LaneTrig::gather(loops),
+        inp: Inputs {
+            pos: [ZERO; 2],
+            rot: [ZERO; 4],
+            q: [ZERO; J],
+            target: [ZERO; 4],
+            twist: [ZERO; 3],
+            soft: ZERO,
+            gamma: [ZERO; N],
+            g_att: ZERO,
+        },
         rare: Mask::default(),
     };
     let mut x: [Cfg<J>; LANES] = std::array::from_fn(|l| loops[l].as_ref().map_or(x0, |lp| lp.x));
@@ -474,17 +488,20 @@ fn advance<const N: usize, const J: usize>(
 }
 
 /// The lanes' state through a period.
-struct Run<const J: usize> {
+struct Run<const N: usize, const J: usize> {
     trig: LaneTrig<J>,
+    /// The inputs of the last resolution (a lane that is not active keeps its last ones:
+    /// its results are not read).
+    inp: Inputs<N, J>,
     /// Lanes that the scalar code will advance instead.
     rare: Mask,
 }
 
-impl<const J: usize> Run<J> {
+impl<const N: usize, const J: usize> Run<N, J> {
     /// `FixedLoop::resolve` in the `active` lanes at configurations `at` and times `t`:
     /// ζ and the index value per lane (zeros elsewhere).
     #[allow(clippy::type_complexity)]
-    fn resolve<const N: usize>(
+    fn resolve(
         &mut self,
         model: &Model,
         loops: &mut [Option<&mut Loop<N, J>>; LANES],
@@ -493,16 +510,7 @@ impl<const J: usize> Run<J> {
         t: &[f64; LANES],
         active: Mask,
     ) -> ([SVector<f64, N>; LANES], [IndexValue; LANES]) {
-        let mut inp = Inputs::<N, J> {
-            pos: [ZERO; 2],
-            rot: [ZERO; 4],
-            q: [ZERO; J],
-            target: [ZERO; 4],
-            twist: [ZERO; 3],
-            soft: ZERO,
-            gamma: [ZERO; N],
-            g_att: ZERO,
-        };
+        let inp = &mut self.inp;
         let mut j3 = [0.0; LANES];
         let mut first = None;
         for (l, lp) in loops.iter_mut().enumerate() {
@@ -560,7 +568,7 @@ impl<const J: usize> Run<J> {
             backend: &lp.backend,
             r: &lp.resolver,
             has_att: lp.resolver.w3 != [0.0; 2],
-            inp: &inp,
+            inp,
             trig: &mut self.trig,
             active,
         });

@@ -88,12 +88,13 @@ impl Planar {
 
     /// Whether `other` has the same per-model constants (it was built for the same
     /// model), whatever its caches and buffers hold.
-    pub(super) fn same_constants(&self, other: &Self) -> bool {
+    /// (`nb`: the model's body count; the entries past it are unused.)
+    pub(super) fn same_constants(&self, other: &Self, nb: usize) -> bool {
         self.tip == other.tip
             && self.tip_y == other.tip_y
-            && self.centre == other.centre
-            && self.weight == other.weight
-            && self.subtree_weight == other.subtree_weight
+            && self.centre[..nb] == other.centre[..nb]
+            && self.weight[..nb] == other.weight[..nb]
+            && self.subtree_weight[..nb] == other.subtree_weight[..nb]
             && self.d_y == other.d_y
             && self.buoyant == other.buoyant
     }
