@@ -123,19 +123,25 @@ pub fn angle(c: f64, s: f64) -> f64 {
 #[inline]
 pub fn asin(x: f64) -> f64 {
     if x.abs() <= 0.0625 {
-        let x2 = x * x;
-        let x4 = x2 * x2;
-        let x8 = x4 * x4;
-        // Coefficients (2n)! / (4ⁿ (n!)² (2n + 1)), by Estrin's scheme in x².
-        let p01 = 1.0 + x2 * (1.0 / 6.0);
-        let p23 = 3.0 / 40.0 + x2 * (5.0 / 112.0);
-        let p45 = 35.0 / 1152.0 + x2 * (63.0 / 2816.0);
-        let q0 = p01 + x4 * p23;
-        let q1 = p45 + x4 * (231.0 / 13312.0);
-        x * (q0 + x8 * q1)
+        asin_series(x)
     } else {
         x.asin()
     }
+}
+
+/// [`asin`]'s series, for `f64` and lanes alike.
+#[inline(always)]
+pub(crate) fn asin_series<T: Arith>(x: T) -> T {
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    // Coefficients (2n)! / (4ⁿ (n!)² (2n + 1)), by Estrin's scheme in x².
+    let p01 = T::from(1.0) + x2 * (1.0 / 6.0);
+    let p23 = T::from(3.0 / 40.0) + x2 * (5.0 / 112.0);
+    let p45 = T::from(35.0 / 1152.0) + x2 * (63.0 / 2816.0);
+    let q0 = p01 + x4 * p23;
+    let q1 = p45 + x4 * (231.0 / 13312.0);
+    x * (q0 + x8 * q1)
 }
 
 #[cfg(test)]

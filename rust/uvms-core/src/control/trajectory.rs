@@ -33,19 +33,25 @@ impl TimeScaling {
         if tau >= 1.0 {
             return (1.0, 0.0, 0.0);
         }
+        self.interior(tau)
+    }
+
+    /// [`Self::eval`] inside (0, 1): its polynomials, for `f64` and lanes alike.
+    #[inline(always)]
+    pub(crate) fn interior<T: crate::lanes::Arith>(self, tau: T) -> (T, T, T) {
         let t2 = tau * tau;
         match self {
             TimeScaling::Cubic => (
-                3.0 * t2 - 2.0 * t2 * tau,
-                6.0 * tau - 6.0 * t2,
-                6.0 - 12.0 * tau,
+                t2 * 3.0 - t2 * 2.0 * tau,
+                tau * 6.0 - t2 * 6.0,
+                T::from(6.0) - tau * 12.0,
             ),
             TimeScaling::Quintic => {
                 let t3 = t2 * tau;
                 (
-                    10.0 * t3 - 15.0 * t3 * tau + 6.0 * t3 * t2,
-                    30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2,
-                    60.0 * tau - 180.0 * t2 + 120.0 * t3,
+                    t3 * 10.0 - t3 * 15.0 * tau + t3 * 6.0 * t2,
+                    t2 * 30.0 - t3 * 60.0 + t2 * 30.0 * t2,
+                    tau * 60.0 - t2 * 180.0 + t3 * 120.0,
                 )
             }
         }

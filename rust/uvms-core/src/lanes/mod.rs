@@ -107,6 +107,12 @@ impl F64s {
         self.map(f64::abs)
     }
 
+    /// √x (IEEE, correctly rounded), lane by lane.
+    #[inline(always)]
+    pub fn sqrt(self) -> Self {
+        self.map(f64::sqrt)
+    }
+
     /// Lanes that are not finite (NaN or ±∞).
     #[inline(always)]
     pub fn not_finite(self) -> Mask {

@@ -1,0 +1,213 @@
+//! The reference configuration on lanes: [`FixedLoop`](super::super::FixedLoop)'s `add`,
+//! `rate` and `rk4_combine` for the planar layout (free DOFs surge, heave, pitch), and the
+//! attitude entries a resolution reads (the rotation matrix's and J_p3's).
+//!
+//! Each function is the scalar one's nalgebra arithmetic written out: the same IEEE
+//! operations in the same order (nalgebra 0.35's `UnitQuaternion * Vector3`, quaternion
+//! product, `Unit::new_normalize` through the 4-vector `dotx`, `to_rotation_matrix`), zero
+//! entries included, so each lane equals the scalar result bit for bit (tested in
+//! [`super`]).
+
+use super::super::Cfg;
+use super::ZERO;
+use crate::lanes::{build, F64s, Mask, LANES};
+use nalgebra::{Quaternion, SVector, UnitQuaternion, Vector3, Vector4};
+
+/// A reference configuration ([`Cfg`]) lane by lane: vehicle origin (earth frame, m),
+/// attitude quaternion (body → earth) as nalgebra's coordinates [i, j, k, w], joint
+/// angles (rad).
+#[derive(Clone, Copy)]
+pub(super) struct LCfg<const J: usize> {
+    pub pos: [F64s; 3],
+    pub att: [F64s; 4],
+    pub q: [F64s; J],
+}
+
+/// Its rate (`CfgRate`): ṗ (earth frame), the quaternion's coordinate rates, q̇.
+#[derive(Clone, Copy)]
+pub(super) struct LRate<const J: usize> {
+    pub pos: [F64s; 3],
+    pub att: [F64s; 4],
+    pub q: [F64s; J],
+}
+
+impl<const J: usize> LCfg<J> {
+    /// Lane l holds `x[l]`.
+    pub fn gather(x: &[&Cfg<J>; LANES]) -> Self {
+        Self {
+            pos: build(|i| F64s::from_fn(|l| x[l].pos[i])),
+            att: build(|i| F64s::from_fn(|l| x[l].att.coords[i])),
+            q: build(|i| F64s::from_fn(|l| x[l].q[i])),
+        }
+    }
+
+    /// Lane `l` as a [`Cfg`].
+    pub fn lane(&self, l: usize) -> Cfg<J> {
+        let a = &self.att;
+        Cfg {
+            pos: Vector3::new(self.pos[0].0[l], self.pos[1].0[l], self.pos[2].0[l]),
+            att: UnitQuaternion::new_unchecked(Quaternion::from(Vector4::new(
+                a[0].0[l], a[1].0[l], a[2].0[l], a[3].0[l],
+            ))),
+            q: SVector::from_fn(|i, _| self.q[i].0[l]),
+        }
+    }
+
+    /// Lane `l` set to `x`.
+    pub fn set_lane(&mut self, l: usize, x: &Cfg<J>) {
+        for i in 0..3 {
+            self.pos[i].0[l] = x.pos[i];
+        }
+        for i in 0..4 {
+            self.att[i].0[l] = x.att.coords[i];
+        }
+        for i in 0..J {
+            self.q[i].0[l] = x.q[i];
+        }
+    }
+
+    /// `FixedLoop::add`: x ⊕ h d, the quaternion renormalised.
+    #[inline(always)]
+    pub fn add(&self, d: &LRate<J>, h: f64) -> Self {
+        Self {
+            pos: build(|i| self.pos[i] + d.pos[i] * h),
+            att: normalize(build(|i| self.att[i] + d.att[i] * h)),
+            q: build(|i| self.q[i] + d.q[i] * h),
+        }
+    }
+
+    /// `FixedLoop::rate` for the planar ζ = [u, w, q_pitch, q̇]: ṗ = R(att) v,
+    /// the quaternion rate ½ att ⊗ (0, ω), q̇.
+    #[inline(always)]
+    pub fn rate<const N: usize>(&self, zeta: &[F64s; N]) -> LRate<J> {
+        let v = [zeta[0], ZERO, zeta[1]];
+        let w = [ZERO, zeta[2], ZERO];
+        let att = product(&self.att, &[w[0], w[1], w[2], ZERO]);
+        LRate {
+            pos: rotate(&self.att, &v),
+            att: build(|i| att[i] * 0.5),
+            q: build(|i| zeta[N - J + i]),
+        }
+    }
+
+    /// `FixedLoop::rk4_combine`: one RK4 step of `h` with stage rates `k`.
+    #[inline(always)]
+    pub fn rk4_combine(&mut self, k: &[LRate<J>; 4], h: f64) {
+        let [k1, k2, k3, k4] = k;
+        let c = h / 6.0;
+        for i in 0..3 {
+            self.pos[i] += (k1.pos[i] + k2.pos[i] * 2.0 + k3.pos[i] * 2.0 + k4.pos[i]) * c;
+        }
+        self.att = normalize(build(|i| {
+            self.att[i] + (k1.att[i] + k2.att[i] * 2.0 + k3.att[i] * 2.0 + k4.att[i]) * c
+        }));
+        for i in 0..J {
+            self.q[i] += (k1.q[i] + k2.q[i] * 2.0 + k3.q[i] * 2.0 + k4.q[i]) * c;
+        }
+    }
+
+    /// The entries R₀₀, R₀₂, R₂₀, R₂₁, R₂₂ of the attitude's rotation matrix
+    /// (`UnitQuaternion::to_rotation_matrix`).
+    #[inline(always)]
+    pub fn rotation(&self) -> [F64s; 5] {
+        let [i, j, k, w] = self.att;
+        let (ww, ii, jj, kk) = (w * w, i * i, j * j, k * k);
+        let wj = w * j * 2.0;
+        let ik = i * k * 2.0;
+        let jk = j * k * 2.0;
+        let wi = w * i * 2.0;
+        [
+            ww + ii - jj - kk,
+            wj + ik,
+            ik - wj,
+            wi + jk,
+            ww - ii - jj + kk,
+        ]
+    }
+}
+
+impl<const J: usize> LRate<J> {
+    pub fn zeros() -> Self {
+        Self {
+            pos: [ZERO; 3],
+            att: [ZERO; 4],
+            q: [ZERO; J],
+        }
+    }
+}
+
+/// `Unit::new_normalize` of a quaternion's coordinates: c / |c|, with |c|² as nalgebra's
+/// norm sums a 4-vector ((c₀² + c₂²) + (c₁² + c₃²), added to 0).
+#[inline(always)]
+fn normalize(c: [F64s; 4]) -> [F64s; 4] {
+    let [a, b, cc, d] = build::<F64s, 4>(|i| c[i] * c[i]);
+    let n = (ZERO + ((a + cc) + (b + d))).sqrt();
+    build(|i| c[i] / n)
+}
+
+/// The quaternion product a ⊗ b in coordinates [i, j, k, w] (nalgebra's `Mul`).
+#[inline(always)]
+fn product(a: &[F64s; 4], b: &[F64s; 4]) -> [F64s; 4] {
+    [
+        a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1],
+        a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0],
+        a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3],
+        a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2],
+    ]
+}
+
+/// a × b (nalgebra's `cross`).
+#[inline(always)]
+fn cross(a: &[F64s; 3], b: &[F64s; 3]) -> [F64s; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// The unit quaternion `q` applied to `v` (nalgebra's `UnitQuaternion * Vector3`:
+/// t = 2 q_v × v, v + w t + q_v × t).
+#[inline(always)]
+fn rotate(q: &[F64s; 4], v: &[F64s; 3]) -> [F64s; 3] {
+    let qv = [q[0], q[1], q[2]];
+    let t = cross(&qv, v).map(|x| x * 2.0);
+    let c = cross(&qv, &t);
+    build(|i| t[i] * q[3] + c[i] + v[i])
+}
+
+/// Roll, pitch and the Euler-rate map's (1, 1) entry cos(roll) of a pure-pitch attitude
+/// from its rotation entries R₂₀, R₂₁, R₂₂ (`planar::attitude`, lane by lane).
+// (`!(x <= c)` as in `trig::asin`: a NaN takes libm.)
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
+#[inline(always)]
+pub(super) fn roll_pitch(r20: F64s, r21: F64s, r22: F64s) -> (F64s, F64s, F64s) {
+    let mut roll = ZERO;
+    let mut sign = F64s::splat(1.0);
+    for l in 0..LANES {
+        let (a, b) = (r21.0[l], r22.0[l]);
+        roll.0[l] = if a == 0.0 && !b.is_nan() {
+            if b > 0.0 || (b == 0.0 && b.is_sign_positive()) {
+                a
+            } else {
+                std::f64::consts::PI.copysign(a)
+            }
+        } else {
+            a.atan2(b)
+        };
+        if b < 0.0 {
+            sign.0[l] = -1.0;
+        }
+    }
+    let x = F64s::from_fn(|l| r20.0[l].clamp(-1.0, 1.0));
+    let far = Mask(build(|l| !(x.0[l].abs() <= 0.0625)));
+    let mut asin = crate::trig::asin_series(x);
+    if far.any() {
+        for l in 0..LANES {
+            if far.0[l] {
+                asin.0[l] = x.0[l].asin();
+            }
+        }
+    }
+    (roll, -asin, sign)
+}

@@ -1,0 +1,242 @@
+//! The tool target on lanes: `FixedLoop::sample` (with [`TipTrajectory::sample_with`]
+//! and the line's trigonometry cache) for the entries a planar resolution reads, lane by
+//! lane, bit for bit.
+//!
+//! A lane keeps the last sampled values and time as its controller does, and samples
+//! again only where the controller would (a new time that is not at rest on the same
+//! side of the motion). At the end of a period the controller's full target is rebuilt
+//! from the last sample's time and its (sin, cos) ([`LTarget::write`]).
+
+use super::resolve::LaneTrig;
+use super::ZERO;
+use crate::control::trajectory::{TimeScaling, TipTarget, TipTrajectory};
+use crate::lanes::{build, F64s, Mask, LANES};
+
+/// Column-major indices in a 3 x 3 matrix of R₀₀, R₀₂ (read) and R₀₁, R₁₀, R₁₂, R₂₁, R₁₁
+/// (`about_y`'s test).
+const ENTRIES: [usize; 7] = [0, 6, 3, 1, 7, 5, 4];
+
+/// A group's tool trajectories, lane by lane: a line's constants, or a hold's pose (as a
+/// line's start, with `hold` set).
+pub(super) struct LLines {
+    hold: Mask,
+    quintic: Mask,
+    start_time: F64s,
+    duration: F64s,
+    /// Start origin x, z and end − start x, z.
+    start: [F64s; 2],
+    delta: [F64s; 2],
+    /// The turn's rotation vector, y.
+    turn_y: F64s,
+    turn_angle: F64s,
+    /// [`ENTRIES`] of R₀, K R₀ and K² R₀.
+    rot: [F64s; 7],
+    cross: [F64s; 7],
+    cross2: [F64s; 7],
+}
+
+impl LLines {
+    pub fn gather(lines: &[&TipTrajectory; LANES]) -> Self {
+        let mut out = Self {
+            hold: Mask::default(),
+            quintic: Mask::default(),
+            start_time: ZERO,
+            duration: F64s::splat(1.0),
+            start: [ZERO; 2],
+            delta: [ZERO; 2],
+            turn_y: ZERO,
+            turn_angle: ZERO,
+            rot: [ZERO; 7],
+            cross: [ZERO; 7],
+            cross2: [ZERO; 7],
+        };
+        for (l, line) in lines.iter().enumerate() {
+            match line {
+                TipTrajectory::Hold { pose } => {
+                    out.hold.0[l] = true;
+                    (out.start[0].0[l], out.start[1].0[l]) = (pose.pos.x, pose.pos.z);
+                    for (r, &k) in out.rot.iter_mut().zip(&ENTRIES) {
+                        r.0[l] = pose.rot[k];
+                    }
+                }
+                TipTrajectory::Line {
+                    start,
+                    end,
+                    rotation,
+                    start_time,
+                    duration,
+                    scaling,
+                    turn_angle,
+                    turn_cross,
+                    turn_cross2,
+                } => {
+                    out.quintic.0[l] = *scaling == TimeScaling::Quintic;
+                    out.start_time.0[l] = *start_time;
+                    out.duration.0[l] = *duration;
+                    let dp = end.pos - start.pos;
+                    (out.start[0].0[l], out.start[1].0[l]) = (start.pos.x, start.pos.z);
+                    (out.delta[0].0[l], out.delta[1].0[l]) = (dp.x, dp.z);
+                    out.turn_y.0[l] = rotation.y;
+                    out.turn_angle.0[l] = *turn_angle;
+                    for (e, &k) in ENTRIES.iter().enumerate() {
+                        out.rot[e].0[l] = start.rot[k];
+                        out.cross[e].0[l] = turn_cross[k];
+                        out.cross2[e].0[l] = turn_cross2[k];
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The last sampled target, lane by lane, as the controllers hold it.
+pub(super) struct LTarget {
+    /// The controller's `target_t`.
+    pub t: F64s,
+    /// Origin x, z; R₀₀, R₀₂; ṗ x, z; ω_y (earth frame).
+    pub values: [F64s; 7],
+    /// Whether the rotation is about y (`about_y`).
+    pub about_y: Mask,
+    /// Lanes sampled this period, the last sample's time and its turn's (sin, cos).
+    sampled: Mask,
+    last: [F64s; 3],
+    /// The line's trigonometry cache (`FixedLoop::line_trig`).
+    pub trig: LaneTrig<1>,
+}
+
+impl LTarget {
+    /// Lane l from its controller's last target, its time and its line's cache.
+    pub fn gather(targets: &[(&TipTarget, f64); LANES], trig: LaneTrig<1>) -> Self {
+        let mut values = [ZERO; 7];
+        let mut about_y = Mask::default();
+        for (l, (tg, _)) in targets.iter().enumerate() {
+            let v = [
+                tg.position.x,
+                tg.position.z,
+                tg.rotation[(0, 0)],
+                tg.rotation[(0, 2)],
+                tg.linear_velocity.x,
+                tg.linear_velocity.z,
+                tg.angular_velocity.y,
+            ];
+            for (o, v) in values.iter_mut().zip(v) {
+                o.0[l] = v;
+            }
+            about_y.0[l] = crate::dynamics::planar::about_y(&tg.rotation);
+        }
+        Self {
+            t: F64s::from_fn(|l| targets[l].1),
+            values,
+            about_y,
+            sampled: Mask::default(),
+            last: [ZERO; 3],
+            trig,
+        }
+    }
+
+    /// `FixedLoop::sample` at times `t` in the `active` lanes.
+    // (Negated comparisons as in `rest_side`: a NaN time is not at rest.)
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    #[inline(always)]
+    pub fn sample(&mut self, lines: &LLines, t: F64s, active: Mask) {
+        let tau = (t - lines.start_time) / lines.duration;
+        let prev = (self.t - lines.start_time) / lines.duration;
+        // `rest_side` of t and of the last time: before (or a hold), after, or moving.
+        let side = |t: F64s, tau: F64s, l: usize| -> u8 {
+            if t.0[l].is_nan() {
+                0
+            } else if lines.hold.0[l] || tau.0[l] <= 0.0 {
+                1
+            } else if tau.0[l] >= 1.0 {
+                2
+            } else {
+                0
+            }
+        };
+        let need = Mask(build(|l| {
+            let s = side(t, tau, l);
+            active.0[l] && t.0[l] != self.t.0[l] && (s == 0 || s != side(self.t, prev, l))
+        }));
+        self.t = F64s::select(
+            Mask(build(|l| active.0[l] && t.0[l] != self.t.0[l])),
+            t,
+            self.t,
+        );
+        if !need.any() {
+            return;
+        }
+        // `TipTrajectory::sample_with`.
+        let (s, ds) = scaling(tau, lines.quintic);
+        let sd = ds / lines.duration;
+        let angle = s * lines.turn_angle;
+        let turning = Mask(build(|l| need.0[l] && !lines.hold.0[l]));
+        let (sn, cs) = self.trig.sin_cos(0, angle, turning);
+        let vers = 1.0 - cs;
+        let r: [F64s; 7] = build(|e| lines.rot[e] + sn * lines.cross[e] + vers * lines.cross2[e]);
+        let line = [
+            lines.start[0] + lines.delta[0] * s,
+            lines.start[1] + lines.delta[1] * s,
+            r[0],
+            r[1],
+            lines.delta[0] * sd,
+            lines.delta[1] * sd,
+            lines.turn_y * sd,
+        ];
+        let hold = [
+            lines.start[0],
+            lines.start[1],
+            lines.rot[0],
+            lines.rot[1],
+            ZERO,
+            ZERO,
+            ZERO,
+        ];
+        let rot = build::<F64s, 7>(|e| F64s::select(lines.hold, lines.rot[e], r[e]));
+        for ((v, line), hold) in self.values.iter_mut().zip(line).zip(hold) {
+            *v = F64s::select(need, F64s::select(lines.hold, hold, line), *v);
+        }
+        for l in 0..LANES {
+            if need.0[l] {
+                self.about_y.0[l] = rot[2].0[l] == 0.0
+                    && rot[3].0[l] == 0.0
+                    && rot[4].0[l] == 0.0
+                    && rot[5].0[l] == 0.0
+                    && rot[6].0[l] > 0.0;
+            }
+        }
+        self.sampled = self.sampled | need;
+        self.last = [
+            F64s::select(need, t, self.last[0]),
+            F64s::select(need, sn, self.last[1]),
+            F64s::select(need, cs, self.last[2]),
+        ];
+    }
+
+    /// Lane `l`'s full target into its controller's `target` and `target_t`.
+    pub fn write(&self, l: usize, line: &TipTrajectory, target: &mut TipTarget, t: &mut f64) {
+        if self.sampled.0[l] {
+            let (sn, cs) = (self.last[1].0[l], self.last[2].0[l]);
+            line.sample_with(self.last[0].0[l], target, |_| (sn, cs));
+        }
+        *t = self.t.0[l];
+    }
+}
+
+/// `TimeScaling::eval`'s (s, ds/dτ) at τ, lane by lane: cubic, or quintic where
+/// `quintic` is set.
+// (As `eval`'s tests: a NaN τ takes the polynomials.)
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
+#[inline(always)]
+pub(super) fn scaling(tau: F64s, quintic: Mask) -> (F64s, F64s) {
+    let (mut s, mut ds, _) = TimeScaling::Cubic.interior(tau);
+    if quintic.any() {
+        let (sq, dsq, _) = TimeScaling::Quintic.interior(tau);
+        s = F64s::select(quintic, sq, s);
+        ds = F64s::select(quintic, dsq, ds);
+    }
+    let before = Mask(build(|l| tau.0[l] <= 0.0));
+    let after = Mask(build(|l| !(tau.0[l] <= 0.0) && tau.0[l] >= 1.0));
+    let s = F64s::select(before, ZERO, F64s::select(after, F64s::splat(1.0), s));
+    (s, F64s::select(before | after, ZERO, ds))
+}
