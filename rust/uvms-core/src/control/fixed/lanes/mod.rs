@@ -260,7 +260,9 @@ impl<const N: usize, const J: usize> pulp::WithSimd for Period<'_, N, J> {
 }
 
 /// One resolution of a period, as its own function of the dispatched instruction set
-/// (the period calls it at each of its resolutions: compiled once, not inlined at each).
+/// (the period calls it at each of its resolutions; pulp's `vectorize` is only `#[inline]`,
+/// and LLVM keeps it out of line: inlined at each call site by `#[inline(always)]`, one
+/// release build took over 15 minutes).
 struct Resolve<'p, 'a, const N: usize, const J: usize> {
     period: &'p mut Period<'a, N, J>,
     at: &'p LCfg<J>,
