@@ -191,14 +191,14 @@ fn advance<const N: usize, const J: usize>(
         }
         lp.x = s.x.lane(l);
         lp.t = s.t.0[l];
-        lp.zeta_d = SVector::from_fn(|c, _| out.zeta[c].0[l]);
+        lp.zeta_d = SVector::from_fn(|c, _| out.at.zeta[c].0[l]);
         lp.zeta_d_dot = SVector::from_fn(|c, _| out.zeta_dot[c].0[l]);
         lp.zeta_d_fresh = true;
         lp.index = if lp.resolver.index_active {
             IndexValue {
-                j1: out.j1.0[l],
-                j2: out.j2.0[l],
-                j3: out.j3.0[l],
+                j1: out.at.j1.0[l],
+                j2: out.at.j2.0[l],
+                j3: out.at.j3.0[l],
             }
         } else {
             IndexValue::default()
@@ -227,13 +227,18 @@ struct State<const N: usize, const J: usize> {
     rare: Mask,
 }
 
-/// A period's results: ζ_d, ζ̇_d and the index terms at the new reference.
-struct Results<const N: usize> {
+/// One resolution's results: ζ and the index terms.
+struct Resolution<const N: usize> {
     zeta: [F64s; N],
-    zeta_dot: [F64s; N],
     j1: F64s,
     j2: F64s,
     j3: F64s,
+}
+
+/// A period's results: the resolution at the new reference, and ζ̇_d.
+struct Results<const N: usize> {
+    at: Resolution<N>,
+    zeta_dot: [F64s; N],
 }
 
 /// `FixedLoop::advance_reference` on lanes, as one dispatched call.
@@ -271,9 +276,9 @@ struct Resolve<'p, 'a, const N: usize, const J: usize> {
 }
 
 impl<const N: usize, const J: usize> pulp::WithSimd for Resolve<'_, '_, N, J> {
-    type Output = Results<N>;
+    type Output = Resolution<N>;
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _: S) -> Results<N> {
+    fn with_simd<S: pulp::Simd>(self, _: S) -> Resolution<N> {
         self.period.resolve(self.at, self.t, self.active)
     }
 }
@@ -334,18 +339,15 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
         let zp = resolve!(&xp, t + fd, run).zeta;
         let zm = resolve!(&xm, t - fd, run).zeta;
         Results {
-            zeta: at.zeta,
             zeta_dot: build(|c| (zp[c] - zm[c]) / (2.0 * fd)),
-            j1: at.j1,
-            j2: at.j2,
-            j3: at.j3,
+            at,
         }
     }
 
     /// `FixedLoop::resolve` in the `active` lanes at configurations `at` and times `t`:
     /// ζ and the index terms (the other lanes' values are not read).
     #[inline(always)]
-    fn resolve(&mut self, at: &LCfg<J>, t: F64s, active: Mask) -> Results<N> {
+    fn resolve(&mut self, at: &LCfg<J>, t: F64s, active: Mask) -> Resolution<N> {
         let s = &mut *self.s;
         let r = self.core.r;
         s.target.sample(&self.lines, t, active);
@@ -380,9 +382,8 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
         s.rare = Mask(build(|l| {
             s.rare.0[l] || (active.0[l] && (out.rare.0[l] || !s.target.about_y.0[l]))
         }));
-        Results {
+        Resolution {
             zeta: out.zeta,
-            zeta_dot: [ZERO; N],
             j1: out.j1,
             j2: out.j2,
             j3,

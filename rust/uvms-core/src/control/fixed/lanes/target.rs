@@ -18,6 +18,7 @@ const ENTRIES: [usize; 7] = [0, 6, 3, 1, 7, 5, 4];
 
 /// A group's tool trajectories, lane by lane: a line's constants, or a hold's pose (as a
 /// line's start, with `hold` set).
+#[derive(Default)]
 pub(super) struct LLines {
     hold: Mask,
     quintic: Mask,
@@ -37,18 +38,10 @@ pub(super) struct LLines {
 
 impl LLines {
     pub fn gather(lines: &[&TipTrajectory; LANES]) -> Self {
+        // (A hold's duration 1, not 0: its unused τ stays finite.)
         let mut out = Self {
-            hold: Mask::default(),
-            quintic: Mask::default(),
-            start_time: ZERO,
             duration: F64s::splat(1.0),
-            start: [ZERO; 2],
-            delta: [ZERO; 2],
-            turn_y: ZERO,
-            turn_angle: ZERO,
-            rot: [ZERO; 7],
-            cross: [ZERO; 7],
-            cross2: [ZERO; 7],
+            ..Self::default()
         };
         for (l, line) in lines.iter().enumerate() {
             match line {
