@@ -379,10 +379,26 @@ fn controlled_group(
             // Every lane has failed: the rest of the step would not be read.
             break;
         }
+        // The SMC, on lanes where the controllers allow it.
         for (l, ((env, act, _), lw)) in items.iter_mut().zip(workers.iter_mut()).enumerate() {
             if ok[l] {
                 let cl = env.slots.controller.as_mut().expect("a controller");
-                ok[l] = controller_output(sh, lw, env.model, cl.as_mut(), act, period);
+                controller_gamma(sh.cfg, lw, cl.as_mut(), act, period);
+            }
+        }
+        {
+            let mut it = items.iter_mut().zip(workers.iter());
+            let lanes = std::array::from_fn(|_| {
+                let ((env, ..), lw) = it.next().expect("a lane");
+                let cl = env.slots.controller.as_mut().expect("a controller");
+                (cl.as_mut(), &lw.state)
+            });
+            let _rare = crate::control::fixed::control_group(sh.nominal, lanes, &mut ok);
+        }
+        for (l, ((env, ..), lw)) in items.iter_mut().zip(workers.iter_mut()).enumerate() {
+            if ok[l] {
+                let cl = env.slots.controller.as_mut().expect("a controller");
+                add_residual(sh.cfg, lw, env.model, cl.as_mut());
             }
         }
         for _ in 0..n {
@@ -452,11 +468,7 @@ fn lane_parts(workers: &mut [Worker]) -> ([&mut crate::integrate::State; LANES],
         let lw = it.next().expect("a lane worker");
         (&mut lw.state, lw.tau.as_slice())
     });
-    let [p0, p1, p2, p3, p4, p5, p6, p7] = parts;
-    (
-        [p0.0, p1.0, p2.0, p3.0, p4.0, p5.0, p6.0, p7.0],
-        [p0.1, p1.1, p2.1, p3.1, p4.1, p5.1, p6.1, p7.1],
-    )
+    crate::lanes::unzip(parts)
 }
 
 impl<'a> StepBuffers<'a> {

@@ -20,7 +20,7 @@ use crate::model::Model;
 /// In-plane 3-vector [x, z, θ] per lane.
 pub type V3 = [F64s; 3];
 /// In-plane 3 x 3 matrix per lane, `m[row][column]`.
-type M3 = [[F64s; 3]; 3];
+pub(crate) type M3 = [[F64s; 3]; 3];
 
 const ZERO: F64s = F64s([0.0; LANES]);
 
@@ -86,13 +86,13 @@ impl LPose {
 
     /// `Pose2::earth_to_body`.
     #[inline(always)]
-    fn earth_to_body(&self, ex: F64s, ez: F64s) -> (F64s, F64s) {
+    pub(crate) fn earth_to_body(&self, ex: F64s, ez: F64s) -> (F64s, F64s) {
         (self.r00 * ex + self.r20 * ez, self.r02 * ex + self.r22 * ez)
     }
 
     /// `Pose2::motion_to_child`.
     #[inline(always)]
-    fn motion_to_child(&self, v: &V3) -> V3 {
+    pub(crate) fn motion_to_child(&self, v: &V3) -> V3 {
         let tx = v[0] + v[2] * self.pz;
         let tz = v[1] - v[2] * self.px;
         [
@@ -104,7 +104,7 @@ impl LPose {
 
     /// `Pose2::force_to_parent`.
     #[inline(always)]
-    fn force_to_parent(&self, f: &V3) -> V3 {
+    pub(crate) fn force_to_parent(&self, f: &V3) -> V3 {
         let fx = self.r00 * f[0] + self.r02 * f[1];
         let fz = self.r20 * f[0] + self.r22 * f[1];
         [fx, fz, f[2] + self.pz * fx - self.px * fz]
@@ -112,7 +112,7 @@ impl LPose {
 
     /// `Pose2::inertia_to_parent`.
     #[inline(always)]
-    fn inertia_to_parent(&self, a: &M3) -> M3 {
+    pub(crate) fn inertia_to_parent(&self, a: &M3) -> M3 {
         let (r11, r12, r21, r22) = (self.r00, self.r20, self.r02, self.r22);
         let e1 = self.r00 * self.pz - self.r20 * self.px;
         let e2 = self.r02 * self.pz - self.r22 * self.px;
@@ -134,13 +134,13 @@ impl LPose {
 
 /// `m v` in nalgebra's order: ((m₀ v₀ + m₁ v₁) + m₂ v₂) over the columns m_c.
 #[inline(always)]
-fn mat_vec(m: &M3, v: &V3) -> V3 {
+pub(crate) fn mat_vec(m: &M3, v: &V3) -> V3 {
     crate::lanes::build(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
 }
 
 /// `a += b`, entry by entry.
 #[inline(always)]
-fn add_to(a: &mut V3, b: &V3) {
+pub(crate) fn add_to(a: &mut V3, b: &V3) {
     for (x, y) in a.iter_mut().zip(b) {
         *x += *y;
     }
@@ -154,13 +154,13 @@ fn dot(a: &V3, b: &V3) -> F64s {
 
 /// `planar::cross_motion`.
 #[inline(always)]
-fn cross_motion(v: &V3, m: &V3) -> V3 {
+pub(crate) fn cross_motion(v: &V3, m: &V3) -> V3 {
     [v[2] * m[1] - v[1] * m[2], -v[2] * m[0] + v[0] * m[2], ZERO]
 }
 
 /// `planar::cross_force`.
 #[inline(always)]
-fn cross_force(v: &V3, f: &V3) -> V3 {
+pub(crate) fn cross_force(v: &V3, f: &V3) -> V3 {
     [v[2] * f[1], -v[2] * f[0], v[1] * f[0] - v[0] * f[1]]
 }
 

@@ -503,7 +503,23 @@ pub(crate) fn controller_output(
     act: &[f32],
     period: usize,
 ) -> bool {
-    let cfg = sh.cfg;
+    controller_gamma(sh.cfg, w, cl, act, period);
+    if cl.control(sh.nominal, &w.state).is_err() {
+        return false;
+    }
+    add_residual(sh.cfg, w, model, cl);
+    true
+}
+
+/// Before the SMC of period `period` runs: in `nullspace` mode, γ_ext of the action
+/// (`w.tau` is its scratch).
+pub(crate) fn controller_gamma(
+    cfg: &TaskConfig,
+    w: &mut Worker,
+    cl: &mut dyn Controller,
+    act: &[f32],
+    period: usize,
+) {
     let inner = cfg.inner_steps();
     if cfg.action_mode == ActionMode::Nullspace {
         // γ_ext by a first-order hold: from the last step's action to this one's over
@@ -515,9 +531,17 @@ pub(crate) fn controller_output(
         }
         cl.set_gamma(&w.tau);
     }
-    if cl.control(sh.nominal, &w.state).is_err() {
-        return false;
-    }
+}
+
+/// After the SMC has run: in `residual` mode, the residual action (in `w.thrust` and
+/// `w.tau`, from [`controlled_begin`]) added to its thrusts and torques, each clipped to its
+/// limit, and the vehicle's generalised force of the thrusts.
+pub(crate) fn add_residual(
+    cfg: &TaskConfig,
+    w: &mut Worker,
+    model: &Model,
+    cl: &mut dyn Controller,
+) {
     if cfg.action_mode == ActionMode::Residual {
         let nf = model.nfree_vehicle();
         let Worker { thrust, tau, .. } = w;
@@ -532,7 +556,6 @@ pub(crate) fn controller_output(
         }
         model.thrusters.wrench(out_thrust, &mut out_tau[..nf]);
     }
-    true
 }
 
 /// The end of a controlled step: the last thrusts into `thrust_out`, and the actuator

@@ -61,6 +61,18 @@ pub fn build<T: Copy + Default, const K: usize>(mut f: impl FnMut(usize) -> T) -
     out
 }
 
+/// The pairs `pairs` as two arrays (of the first and of the second items), in order.
+pub fn unzip<A, B, const K: usize>(pairs: [(A, B); K]) -> ([A; K], [B; K]) {
+    let mut second: [Option<B>; K] = std::array::from_fn(|_| None);
+    let mut i = 0;
+    let first = pairs.map(|(a, b)| {
+        second[i] = Some(b);
+        i += 1;
+        a
+    });
+    (first, second.map(|b| b.expect("every pair visited")))
+}
+
 impl Default for F64s {
     fn default() -> Self {
         Self::splat(0.0)
@@ -111,6 +123,18 @@ impl F64s {
     #[inline(always)]
     pub fn sqrt(self) -> Self {
         self.map(f64::sqrt)
+    }
+
+    /// `f64::max` with `o`, lane by lane (a NaN lane gives `o`).
+    #[inline(always)]
+    pub fn max(self, o: f64) -> Self {
+        self.map(|a| a.max(o))
+    }
+
+    /// `f64::clamp` to [`lo`, `hi`], lane by lane (a NaN lane stays NaN).
+    #[inline(always)]
+    pub fn clamp(self, lo: f64, hi: f64) -> Self {
+        self.map(|a| a.clamp(lo, hi))
     }
 
     /// Lanes that are not finite (NaN or ±∞).

@@ -20,7 +20,7 @@ mod lanes;
 pub mod planar;
 pub mod spatial;
 
-pub(crate) use lanes::end_periods;
+pub(crate) use lanes::{control_group, end_periods};
 
 use crate::control::redundancy::{ramp, IndexValue, IndexWeights};
 use crate::control::smc::{apply_actuators, K2Rule};
@@ -249,6 +249,31 @@ pub struct FixedLoop<B: Backend<N>, const N: usize, const M: usize, const NF: us
     qdot0: Vec<f64>,
     index: IndexValue,
     kin: TaskKinematics<N>,
+    /// The settings' origin: the same for loops cloned from one [`FixedLoop::new`] (their
+    /// settings equal, as nothing changes them after it), a new one for each `new` and
+    /// each loaded state, so that equal ids prove equal settings (the lanes' `agree`
+    /// compares the settings only where they differ). Not saved.
+    #[serde(skip)]
+    template: Template,
+}
+
+/// A process-wide unique id of a [`FixedLoop`]'s settings (its `Debug` form leaves the
+/// number out: it is not part of the loop's structure or state).
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct Template(u64);
+
+impl Default for Template {
+    /// A new id.
+    fn default() -> Self {
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        Self(NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+    }
+}
+
+impl std::fmt::Debug for Template {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Template")
+    }
 }
 
 #[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
@@ -366,6 +391,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
                 attitude: w.w3 != [0.0; 2],
                 ..TaskKinematics::default()
             },
+            template: Template::default(),
         })
     }
 
@@ -945,9 +971,9 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
 
     fn save(&self) -> Result<Vec<u8>, String> {
         // As `ClosedLoop`'s: the plant stepper and q̇₀ saved cleared.
-        // The task kinematics and the backend's buffers are scratch too (every resolution
-        // writes them before reading), and the lanes' reference advance leaves them as
-        // they were ([`lanes`]).
+        // The task kinematics, the backend's buffers and the SMC's terms are scratch too
+        // (every resolution or control law writes them before reading), and the lanes
+        // leave them as they were ([`lanes`]).
         let mut saved = self.clone();
         saved.stepper.clear();
         saved.qdot0.fill(0.0);
@@ -956,6 +982,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             ..TaskKinematics::default()
         };
         saved.backend.clear_scratch();
+        saved.smc.dynamics = ControlDynamics::default();
         crate::control::save_bytes(&saved)
     }
 

@@ -1,7 +1,9 @@
-//! The reference advance of the planar fixed-size loop ([`FixedLoop`] on the [`Planar`]
-//! backend) for [`LANES`] environments at once (issue 10): a control period's RK4 steps
-//! along ζ_d and its finish, one environment per lane, as one dispatched call
-//! ([`Period`]) on state gathered at its start and written back at its end.
+//! The planar fixed-size loop ([`FixedLoop`] on the [`Planar`] backend) for [`LANES`]
+//! environments at once (issue 10), one environment per lane: the SMC at the start of a
+//! control period ([`control_group`], in `smc` and `dynamics`), and the period's reference
+//! advance at its end ([`end_periods`]: the RK4 steps along ζ_d and the finish), each as
+//! one dispatched call on state gathered at its start and written back at its end. The
+//! rest of this note is the reference's; `smc` has the SMC's.
 //!
 //! Each lane's result is [`FixedLoop::advance_reference`]'s for that environment, bit for
 //! bit: the same operations in the same order as the scalar code, in `resolve` (the
@@ -20,7 +22,9 @@
 //! and off).
 
 mod config;
+mod dynamics;
 mod resolve;
+mod smc;
 mod target;
 
 use super::planar::Planar;
@@ -28,8 +32,9 @@ use super::{FixedLoop, C};
 use crate::control::redundancy::IndexValue;
 use crate::control::trajectory::TipTrajectory;
 use crate::control::Controller;
-use crate::lanes::{build, F64s, Mask, LANES};
+use crate::lanes::{build, unzip, F64s, Mask, LANES};
 use crate::model::Model;
+use crate::state::State as PlantState;
 use config::{LCfg, LRate};
 use nalgebra::SVector;
 use resolve::{Core, Inputs, LaneTrig};
@@ -48,9 +53,7 @@ pub(crate) fn end_periods(
     lanes: [(&mut (dyn Controller + 'static), &TipTrajectory); LANES],
     ok: &mut [bool; LANES],
 ) -> Option<Mask> {
-    let [l0, l1, l2, l3, l4, l5, l6, l7] = lanes;
-    let mut controllers = [l0.0, l1.0, l2.0, l3.0, l4.0, l5.0, l6.0, l7.0];
-    let lines = [l0.1, l1.1, l2.1, l3.1, l4.1, l5.1, l6.1, l7.1];
+    let (mut controllers, lines) = unzip(lanes);
     macro_rules! sizes {
         ($(($j:literal, $n:literal)),*) => {
             $(if let Some(rare) = laned::<$n, $j>(nominal, &mut controllers, &lines, ok) {
@@ -67,6 +70,38 @@ pub(crate) fn end_periods(
     None
 }
 
+/// [`Controller::control`] of the lane group's controllers whose `ok` is set, at their
+/// plant states, with `ok` cleared where it fails: on lanes ([`smc`]) when every one of
+/// them is a planar [`FixedLoop`] of one size and the same settings, else one by one.
+/// Returns, when the lanes ran, the lanes that the scalar code computed instead.
+pub(crate) fn control_group(
+    nominal: &Model,
+    lanes: [(&mut (dyn Controller + 'static), &PlantState); LANES],
+    ok: &mut [bool; LANES],
+) -> Option<Mask> {
+    let (mut controllers, states) = unzip(lanes);
+    macro_rules! sizes {
+        ($(($j:literal, $n:literal)),*) => {
+            $(if let Some(mut loops) = loops::<$n, $j>(nominal, &mut controllers, ok) {
+                if smc::agree(nominal, &loops) {
+                    let (done, rare) = smc::control(nominal, &mut loops, &states);
+                    for (ok, done) in ok.iter_mut().zip(done) {
+                        *ok &= done;
+                    }
+                    return Some(rare);
+                }
+            })*
+        };
+    }
+    sizes!((1, 4), (2, 5), (3, 6), (4, 7), (5, 8), (6, 9));
+    for ((cl, state), ok) in controllers.iter_mut().zip(states).zip(ok.iter_mut()) {
+        if *ok {
+            *ok = cl.control(nominal, state).is_ok();
+        }
+    }
+    None
+}
+
 /// The lane path for `Loop<N, J>`, if every controller to advance is one and they agree;
 /// returns its rare lanes if it ran.
 fn laned<const N: usize, const J: usize>(
@@ -75,8 +110,23 @@ fn laned<const N: usize, const J: usize>(
     lines: &[&TipTrajectory; LANES],
     ok: &mut [bool; LANES],
 ) -> Option<Mask> {
+    let mut loops = loops::<N, J>(nominal, controllers, ok)?;
+    let (done, rare) = advance(nominal, &mut loops, lines);
+    for (ok, done) in ok.iter_mut().zip(done) {
+        *ok &= done;
+    }
+    Some(rare)
+}
+
+/// The controllers whose `ok` is set as `Loop<N, J>`s (`None` in the other lanes), if
+/// every one of them is one, there is at least one, and they [`agree`].
+fn loops<'c, const N: usize, const J: usize>(
+    nominal: &Model,
+    controllers: &'c mut [&mut (dyn Controller + 'static); LANES],
+    ok: &[bool; LANES],
+) -> Option<[Option<&'c mut Loop<N, J>>; LANES]> {
     let mut it = controllers.iter_mut().zip(ok.iter());
-    let mut loops: [Option<&mut Loop<N, J>>; LANES] = std::array::from_fn(|_| {
+    let loops: [Option<&mut Loop<N, J>>; LANES] = std::array::from_fn(|_| {
         let (cl, &ok) = it.next().expect("a lane");
         if ok {
             cl.as_any_mut().and_then(|a| a.downcast_mut::<Loop<N, J>>())
@@ -85,17 +135,8 @@ fn laned<const N: usize, const J: usize>(
         }
     });
     let wanted = ok.iter().filter(|&&o| o).count();
-    if loops.iter().filter(|l| l.is_some()).count() != wanted
-        || wanted == 0
-        || !agree(nominal, &loops)
-    {
-        return None;
-    }
-    let (done, rare) = advance(nominal, &mut loops, lines);
-    for (ok, done) in ok.iter_mut().zip(done) {
-        *ok &= done;
-    }
-    Some(rare)
+    let all = loops.iter().filter(|l| l.is_some()).count() == wanted;
+    (all && wanted > 0 && agree(nominal, &loops)).then_some(loops)
 }
 
 /// Whether the loops share every setting the lanes take from the first one, and the
@@ -116,14 +157,41 @@ fn agree<const N: usize, const J: usize>(
         && r.free[..3] == [0, 2, 4];
     shape
         && present.all(|l| {
-            l.resolver == *r
-                && l.config == first.config
-                && l.max_step == first.max_step
-                && l.substeps == first.substeps
-                && l.fd_step == first.fd_step
-                && l.kin.attitude == first.kin.attitude
-                && l.backend.same_constants(b, J + 1)
+            // (Clones of one compiled loop have the same settings.)
+            l.template == first.template
+                || (l.resolver == *r
+                    && l.config == first.config
+                    && l.max_step == first.max_step
+                    && l.substeps == first.substeps
+                    && l.fd_step == first.fd_step
+                    && l.kin.attitude == first.kin.attitude
+                    && l.backend.same_constants(b, J + 1))
         })
+}
+
+/// The first lane with a loop, and the lanes with one (panics if there is none).
+fn present<const N: usize, const J: usize>(
+    loops: &[Option<&mut Loop<N, J>>; LANES],
+) -> (usize, Mask) {
+    let first = loops
+        .iter()
+        .position(Option::is_some)
+        .expect("a loop to run");
+    (first, Mask(build(|l| loops[l].is_some())))
+}
+
+/// Each lane's loop, or the `first` one's where the lane has none (such lanes carry its
+/// values through the lane code; they are never written back).
+fn sources<'a, const N: usize, const J: usize>(
+    loops: &'a [Option<&mut Loop<N, J>>; LANES],
+    first: usize,
+) -> [&'a Loop<N, J>; LANES] {
+    std::array::from_fn(|l| {
+        loops[l]
+            .as_deref()
+            .or(loops[first].as_deref())
+            .expect("the first loop")
+    })
 }
 
 /// A period's reference advance of up to [`LANES`] planar loops (`None`: a lane not to
@@ -134,19 +202,9 @@ fn advance<const N: usize, const J: usize>(
     loops: &mut [Option<&mut Loop<N, J>>; LANES],
     lines: &[&TipTrajectory; LANES],
 ) -> ([bool; LANES], Mask) {
-    let first = loops
-        .iter()
-        .position(Option::is_some)
-        .expect("a loop to advance");
-    let run = Mask(build(|l| loops[l].is_some()));
+    let (first, run) = present(loops);
     let (dt, s, out) = {
-        // Lanes not to advance carry the first loop's values (never written back).
-        let src: [&Loop<N, J>; LANES] = std::array::from_fn(|l| {
-            loops[l]
-                .as_deref()
-                .or(loops[first].as_deref())
-                .expect("the first loop")
-        });
+        let src = sources(loops, first);
         let line_of: [&TipTrajectory; LANES] =
             std::array::from_fn(|l| if run.0[l] { lines[l] } else { lines[first] });
         let lp = src[first];
@@ -400,10 +458,10 @@ mod tests {
     use crate::env::{ActionMode, TaskConfig};
     use crate::integrate::State;
     use crate::Data;
-    use nalgebra::Vector3;
+    use nalgebra::{UnitQuaternion, Vector3};
 
     /// Uniform in [−1, 1) from an LCG step of `s`.
-    fn uniform(s: &mut u64) -> f64 {
+    pub(super) fn uniform(s: &mut u64) -> f64 {
         *s = s
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
@@ -478,8 +536,14 @@ mod tests {
                 c.reset(&nominal, &state, &line, t0).unwrap();
                 set.push(c);
             }
+            // The SMC's plant state: off the reference in q and pitch, and moving (so
+            // that the drag's quadrature splits in some links and not in others).
             let mut off = state.clone();
             off.q.add_scalar_mut(0.1);
+            off.attitude = UnitQuaternion::from_euler_angles(0.0, 0.1 * uniform(&mut rng), 0.0);
+            for z in off.zeta.iter_mut() {
+                *z = 0.4 * uniform(&mut rng);
+            }
             smc_states.push(off);
             lines.push(line);
         }
@@ -497,9 +561,21 @@ mod tests {
                             (0..model.ndof()).map(|k| 0.01 * (p + k) as f64).collect();
                         c.set_gamma(&g);
                     }
-                    c.control(&nominal, &smc_states[l]).unwrap();
+                }
+                if Some(l) != skip {
+                    scalar[l].control(&nominal, &smc_states[l]).unwrap();
                 }
             }
+            // The SMC on lanes (its own test: `smc::tests`), so that both sets stay equal.
+            let mut it = laned.iter_mut().zip(&smc_states);
+            let group = std::array::from_fn(|_| {
+                let (c, st) = it.next().unwrap();
+                (c.as_mut(), st)
+            });
+            let mut smc_ok = ok;
+            let smc_rare = control_group(&nominal, group, &mut smc_ok).expect("the SMC lanes ran");
+            assert_eq!(smc_ok, ok, "period {p}");
+            assert!(!smc_rare.any(), "period {p}: {smc_rare:?}");
             let mut it = laned.iter_mut().zip(&lines);
             let group = std::array::from_fn(|_| {
                 let (c, line) = it.next().unwrap();

@@ -72,7 +72,7 @@ impl<const K: usize> LaneTrig<K> {
 
 /// [`crate::trig::angle`] lane by lane.
 #[inline(always)]
-fn angle(c: F64s, s: F64s) -> F64s {
+pub(super) fn angle(c: F64s, s: F64s) -> F64s {
     let mut out = atan_series(s / c);
     let far = Mask(build(|l| {
         let (c, s) = (c.0[l], s.0[l]);
