@@ -110,7 +110,7 @@ fn cylinder_drag_two_velocity(cyl: &Cylinder, v: &V3, w: &V3, rho: f64) -> V3 {
             -1.0
         }
     });
-    let split = Mask(build(|l| s_star.0[l] > 0.0 && s_star.0[l] < cyl.length));
+    let split = Mask(build(|l| (s_star.0[l] > 0.0) & (s_star.0[l] < cyl.length)));
     let mut whole = (ZERO, ZERO);
     if split.0.contains(&false) {
         segment(ab, ce, k_n, (ZERO, big_l), &mut whole);
@@ -177,12 +177,14 @@ pub(super) fn dynamics<const N: usize, const J: usize>(
     trig: &mut LaneTrig<J>,
     active: Mask,
 ) -> Terms<N, J> {
-    // `planar::update_with::<true>`: joint k's pose in its parent.
-    let local: [LPose; J] = build(|k| {
-        let j = &model.joints[k];
+    // `planar::update_with::<true>`: joint k's pose in its parent. (Loops, not closures
+    // through `build`: a closure that stays out of line runs as baseline code, measured
+    // at 5 % of a `residual` step's instructions here.)
+    let mut local = [LPose::default(); J];
+    for (k, (l, j)) in local.iter_mut().zip(model.joints.iter()).enumerate() {
         let (s, c) = trig.sin_cos(k, j.axis.y * plant.q[k], active);
-        LPose::joint(j.origin_offset_xz, &Pose2::of(&j.origin), s, c)
-    });
+        *l = LPose::joint(j.origin_offset_xz, &Pose2::of(&j.origin), s, c);
+    }
     // The two-velocity RNEA's forward pass, each body's wrench as it comes.
     let mut cur = Body {
         world: LPose {
@@ -199,7 +201,8 @@ pub(super) fn dynamics<const N: usize, const J: usize>(
         avel: [ZERO; 3],
     };
     let mut f0 = body_force(model, 0, &cur);
-    let mut fl: [V3; J] = build(|k| {
+    let mut fl = [[ZERO; 3]; J];
+    for (k, fk) in fl.iter_mut().enumerate() {
         let (l, parent) = (&local[k], cur);
         let axis = model.joints[k].axis.y;
         let (qd, qrd, qrdd) = (zeta[3 + k], zeta_r[3 + k], zeta_r_dot[3 + k]);
@@ -215,8 +218,8 @@ pub(super) fn dynamics<const N: usize, const J: usize>(
                 &cross_motion(&wr, &axis_times(axis, qd)),
             ),
         };
-        body_force(model, k + 1, &cur)
-    });
+        *fk = body_force(model, k + 1, &cur);
+    }
     // The backward pass (`project_planar`) and the joints' friction.
     let mut tau_q = [ZERO; J];
     for k in (0..J).rev() {

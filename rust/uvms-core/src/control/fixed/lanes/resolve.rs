@@ -56,7 +56,7 @@ impl<const K: usize> LaneTrig<K> {
         let (sa, ca) = (self.sin[k], self.cos[k]);
         let mut s = sa * cd + ca * sd;
         let mut c = ca * cd - sa * sd;
-        let far = Mask(build(|l| active.0[l] && !(d.0[l].abs() <= 0.0625)));
+        let far = Mask(build(|l| active.0[l] & !(d.0[l].abs() <= 0.0625)));
         if far.any() {
             for l in 0..LANES {
                 if far.0[l] {
@@ -76,7 +76,7 @@ pub(super) fn angle(c: F64s, s: F64s) -> F64s {
     let mut out = atan_series(s / c);
     let far = Mask(build(|l| {
         let (c, s) = (c.0[l], s.0[l]);
-        !(c > 0.0 && s.abs() <= 0.0625 * c)
+        !((c > 0.0) & (s.abs() <= 0.0625 * c))
     }));
     if far.any() {
         for l in 0..LANES {
@@ -213,11 +213,12 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
         let trace = ZERO + c00 + c11 + c22;
         let undamped_test = trace * inv_det * t2;
         let mut rare = Mask(build(|l| {
+            // (`&`, not `&&`: every test is cheap, and no branch per lane.)
             let adjugate = det.0[l].is_normal()
-                && inv_det.0[l].is_normal()
-                && cof.iter().all(|c| c.0[l].is_finite());
-            let definite = a00.0[l] > 0.0 && c22.0[l] > 0.0 && det.0[l] > 0.0;
-            !(adjugate && definite && undamped_test.0[l] < 1.0)
+                & inv_det.0[l].is_normal()
+                & cof.iter().fold(true, |all, c| all & c.0[l].is_finite());
+            let definite = (a00.0[l] > 0.0) & (c22.0[l] > 0.0) & (det.0[l] > 0.0);
+            !(adjugate & definite & (undamped_test.0[l] < 1.0))
         }));
         // The index gradient (`Resolver::index_gradient`).
         let mut g = [ZERO; N];

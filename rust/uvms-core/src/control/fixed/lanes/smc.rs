@@ -194,11 +194,12 @@ fn spd_inverse<const M: usize>(a: &[[F64s; M]; M]) -> ([[F64s; M]; M], Mask) {
         let (cof, det) = cofactors3(lower);
         let inv_det = 1.0 / det;
         let fail = Mask(build(|l| {
+            // (`&`, not `&&`: no branch per lane.)
             let adjugate = det.0[l].is_normal()
-                && inv_det.0[l].is_normal()
-                && cof.iter().all(|c| c.0[l].is_finite());
-            let definite = lower[0].0[l] > 0.0 && cof[5].0[l] > 0.0 && det.0[l] > 0.0;
-            !(adjugate && definite)
+                & inv_det.0[l].is_normal()
+                & cof.iter().fold(true, |all, c| all & c.0[l].is_finite());
+            let definite = (lower[0].0[l] > 0.0) & (cof[5].0[l] > 0.0) & (det.0[l] > 0.0);
+            !(adjugate & definite)
         }));
         let [c00, c01, c02, c11, c12, c22] = cof;
         let adj = [[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]];
@@ -264,8 +265,8 @@ impl<const N: usize, const J: usize> Law<'_, N, J> {
         let smc = self.smc;
         let (p, x, z, zd) = (&self.plant, &self.x, &self.zeta, &self.zeta_d);
         // `Planar::pose_error`, its pitch-only branch (ζ's vehicle rows are u, w, q_pitch).
-        let pitch_only = |a: &[F64s; 4], l: usize| a[0].0[l] == 0.0 && a[2].0[l] == 0.0;
-        let mut rare = Mask(build(|l| !(pitch_only(&p.att, l) && pitch_only(&x.att, l))));
+        let pitch_only = |a: &[F64s; 4], l: usize| (a[0].0[l] == 0.0) & (a[2].0[l] == 0.0);
+        let mut rare = Mask(build(|l| !(pitch_only(&p.att, l) & pitch_only(&x.att, l))));
         let rot = p.rotation();
         let rd = x.rotation();
         let (c, s) = (rot[0], rot[1]);
