@@ -370,7 +370,7 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
                 } else {
                     Mask::default()
                 };
-                let active = Mask(build(|l| self.run.0[l] && !fresh.0[l]));
+                let active = Mask(build(|l| self.run.0[l] & !fresh.0[l]));
                 let z = if active.any() {
                     resolve!(&at, t + C[stage] * h, active).zeta
                 } else {
@@ -438,7 +438,7 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
         };
         let out = self.core.run(&inp, &mut s.trig, active);
         s.rare = Mask(build(|l| {
-            s.rare.0[l] || (active.0[l] && (out.rare.0[l] || !s.target.about_y.0[l]))
+            s.rare.0[l] | (active.0[l] & (out.rare.0[l] | !s.target.about_y.0[l]))
         }));
         Resolution {
             zeta: out.zeta,

@@ -234,7 +234,7 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
                 let (sum, inv_span) = r.limits[j];
                 let qj = (2.0 * inp.q[j] - sum) * inv_span;
                 let over = qj.abs() - r.buffer_start;
-                let buffered = Mask(build(|l| r.buffer_weight != 0.0 && !(over.0[l] <= 0.0)));
+                let buffered = Mask(build(|l| (r.buffer_weight != 0.0) & !(over.0[l] <= 0.0)));
                 let a = F64s::select(buffered, over / width, ZERO);
                 let sign = F64s::from_fn(|l| qj.0[l].signum());
                 let da = F64s::select(buffered, sign / width, ZERO);

@@ -149,10 +149,10 @@ impl LTarget {
         };
         let need = Mask(build(|l| {
             let s = side(t, tau, l);
-            active.0[l] && t.0[l] != self.t.0[l] && (s == 0 || s != side(self.t, prev, l))
+            active.0[l] & (t.0[l] != self.t.0[l]) & ((s == 0) | (s != side(self.t, prev, l)))
         }));
         self.t = F64s::select(
-            Mask(build(|l| active.0[l] && t.0[l] != self.t.0[l])),
+            Mask(build(|l| active.0[l] & (t.0[l] != self.t.0[l]))),
             t,
             self.t,
         );
@@ -163,7 +163,7 @@ impl LTarget {
         let (s, ds) = scaling(tau, lines.quintic);
         let sd = ds / lines.duration;
         let angle = s * lines.turn_angle;
-        let turning = Mask(build(|l| need.0[l] && !lines.hold.0[l]));
+        let turning = Mask(build(|l| need.0[l] & !lines.hold.0[l]));
         let (sn, cs) = self.trig.sin_cos(0, angle, turning);
         let vers = 1.0 - cs;
         let r: [F64s; 7] = build(|e| lines.rot[e] + sn * lines.cross[e] + vers * lines.cross2[e]);
@@ -191,11 +191,11 @@ impl LTarget {
         }
         for l in 0..LANES {
             if need.0[l] {
-                self.about_y.0[l] = rot[2].0[l] == 0.0
-                    && rot[3].0[l] == 0.0
-                    && rot[4].0[l] == 0.0
-                    && rot[5].0[l] == 0.0
-                    && rot[6].0[l] > 0.0;
+                self.about_y.0[l] = (rot[2].0[l] == 0.0)
+                    & (rot[3].0[l] == 0.0)
+                    & (rot[4].0[l] == 0.0)
+                    & (rot[5].0[l] == 0.0)
+                    & (rot[6].0[l] > 0.0);
             }
         }
         self.sampled = self.sampled | need;
@@ -229,7 +229,7 @@ pub(super) fn scaling(tau: F64s, quintic: Mask) -> (F64s, F64s) {
         ds = F64s::select(quintic, dsq, ds);
     }
     let before = Mask(build(|l| tau.0[l] <= 0.0));
-    let after = Mask(build(|l| !(tau.0[l] <= 0.0) && tau.0[l] >= 1.0));
+    let after = Mask(build(|l| !(tau.0[l] <= 0.0) & (tau.0[l] >= 1.0)));
     let s = F64s::select(before, ZERO, F64s::select(after, F64s::splat(1.0), s));
     (s, F64s::select(before | after, ZERO, ds))
 }
