@@ -561,10 +561,7 @@ pub fn forward(
         ];
         out[2 + i] = qdd;
     }
-    for x in out.iter() {
-        failed = failed | x.not_finite();
-    }
-    failed
+    failed | F64s::any_not_finite(&out[..])
 }
 
 /// `planar::solve_spd3` per lane, with the lanes whose matrix is not positive definite.

@@ -143,6 +143,17 @@ impl F64s {
         self.test(|x| !x.is_finite())
     }
 
+    /// Lanes where any of `xs` is not finite: Σ x·0 is ±0 where every x is finite and
+    /// NaN where one is not, so one test per lane instead of one per entry.
+    #[inline(always)]
+    pub fn any_not_finite(xs: &[F64s]) -> Mask {
+        let mut probe = F64s::splat(0.0);
+        for x in xs {
+            probe += *x * 0.0;
+        }
+        probe.test(f64::is_nan)
+    }
+
     /// Lanes that are NaN or ≤ 0 (a pivot that is not positive).
     #[inline(always)]
     pub fn not_positive(self) -> Mask {

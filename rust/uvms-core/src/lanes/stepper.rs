@@ -51,17 +51,10 @@ impl LaneState {
     /// Lanes with a component that is not finite (`State::is_finite`, negated).
     #[inline(always)]
     fn not_finite(&self) -> Mask {
-        let mut m = Mask::default();
-        for x in self
-            .pos
-            .iter()
-            .chain(&self.att)
-            .chain(&self.q)
-            .chain(&self.zeta)
-        {
-            m = m | x.not_finite();
-        }
-        m
+        F64s::any_not_finite(&self.pos)
+            | F64s::any_not_finite(&self.att)
+            | F64s::any_not_finite(&self.q)
+            | F64s::any_not_finite(&self.zeta)
     }
 
     /// Lane `l` as a scalar [`State`] into `s`.

@@ -92,7 +92,7 @@ impl<const J: usize> LCfg<J> {
 
     /// `FixedLoop::rk4_combine`: one RK4 step of `h` with stage rates `k`.
     #[inline(always)]
-    pub fn rk4_combine(&mut self, k: &[LRate<J>; 4], h: f64) {
+    pub fn rk4_combine(&mut self, k: [&LRate<J>; 4], h: f64) {
         let [k1, k2, k3, k4] = k;
         let c = h / 6.0;
         for i in 0..3 {
@@ -123,16 +123,6 @@ impl<const J: usize> LCfg<J> {
             wi + jk,
             ww - ii - jj + kk,
         ]
-    }
-}
-
-impl<const J: usize> LRate<J> {
-    pub fn zeros() -> Self {
-        Self {
-            pos: [ZERO; 3],
-            att: [ZERO; 4],
-            q: [ZERO; J],
-        }
     }
 }
 

@@ -35,7 +35,7 @@ use crate::control::Controller;
 use crate::lanes::{build, unzip, F64s, Mask, LANES};
 use crate::model::Model;
 use crate::state::State as PlantState;
-use config::{LCfg, LRate};
+use config::LCfg;
 use nalgebra::SVector;
 use resolve::{Core, Inputs, LaneTrig};
 use target::{LLines, LTarget};
@@ -358,29 +358,32 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
         let (n, h) = self.steps;
         for _ in 0..n {
             let (x, t) = (self.s.x, self.s.t);
-            let mut k = [LRate::<J>::zeros(); 4];
-            for stage in 0..4 {
-                let at = if stage == 0 {
-                    x
-                } else {
-                    x.add(&k[stage - 1], C[stage] * h)
-                };
-                let fresh = if stage == 0 {
-                    self.s.fresh
-                } else {
-                    Mask::default()
-                };
-                let active = Mask(build(|l| self.run.0[l] & !fresh.0[l]));
-                let z = if active.any() {
-                    resolve!(&at, t + C[stage] * h, active).zeta
-                } else {
-                    self.s.zeta_d
-                };
-                let z: [F64s; N] = build(|c| F64s::select(fresh, self.s.zeta_d[c], z[c]));
-                k[stage] = at.rate(&z);
+            // Stage `stage` at `at`: its rate. (The four rates are not kept in a zeroed
+            // array: its 2.5 kB memset per step was 3 % of a residual step's instructions.)
+            macro_rules! stage {
+                ($stage:expr, $at:expr) => {{
+                    let (stage, at) = ($stage, $at);
+                    let fresh = if stage == 0 {
+                        self.s.fresh
+                    } else {
+                        Mask::default()
+                    };
+                    let active = Mask(build(|l| self.run.0[l] & !fresh.0[l]));
+                    let z = if active.any() {
+                        resolve!(&at, t + C[stage] * h, active).zeta
+                    } else {
+                        self.s.zeta_d
+                    };
+                    let z: [F64s; N] = build(|c| F64s::select(fresh, self.s.zeta_d[c], z[c]));
+                    at.rate(&z)
+                }};
             }
+            let k1 = stage!(0, x);
+            let k2 = stage!(1, x.add(&k1, C[1] * h));
+            let k3 = stage!(2, x.add(&k2, C[2] * h));
+            let k4 = stage!(3, x.add(&k3, C[3] * h));
             self.s.fresh = Mask::default();
-            self.s.x.rk4_combine(&k, h);
+            self.s.x.rk4_combine([&k1, &k2, &k3, &k4], h);
             self.s.t = t + h;
         }
         let (x, t, fd, run) = (self.s.x, self.s.t, self.fd, self.run);

@@ -212,11 +212,10 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
         let t2 = r.threshold * r.threshold;
         let trace = ZERO + c00 + c11 + c22;
         let undamped_test = trace * inv_det * t2;
+        let cof_bad = F64s::any_not_finite(&cof);
         let mut rare = Mask(build(|l| {
             // (`&`, not `&&`: every test is cheap, and no branch per lane.)
-            let adjugate = det.0[l].is_normal()
-                & inv_det.0[l].is_normal()
-                & cof.iter().fold(true, |all, c| all & c.0[l].is_finite());
+            let adjugate = det.0[l].is_normal() & inv_det.0[l].is_normal() & !cof_bad.0[l];
             let definite = (a00.0[l] > 0.0) & (c22.0[l] > 0.0) & (det.0[l] > 0.0);
             !(adjugate & definite & (undamped_test.0[l] < 1.0))
         }));
@@ -263,9 +262,7 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
             }
             v
         });
-        for z in &zeta {
-            rare = rare | z.not_finite();
-        }
+        rare = rare | F64s::any_not_finite(&zeta);
         Outputs { zeta, j1, j2, rare }
     }
 }

@@ -193,11 +193,10 @@ fn spd_inverse<const M: usize>(a: &[[F64s; M]; M]) -> ([[F64s; M]; M], Mask) {
         let lower = [a[0][0], a[1][0], a[2][0], a[1][1], a[2][1], a[2][2]];
         let (cof, det) = cofactors3(lower);
         let inv_det = 1.0 / det;
+        let cof_bad = F64s::any_not_finite(&cof);
         let fail = Mask(build(|l| {
             // (`&`, not `&&`: no branch per lane.)
-            let adjugate = det.0[l].is_normal()
-                & inv_det.0[l].is_normal()
-                & cof.iter().fold(true, |all, c| all & c.0[l].is_finite());
+            let adjugate = det.0[l].is_normal() & inv_det.0[l].is_normal() & !cof_bad.0[l];
             let definite = (lower[0].0[l] > 0.0) & (cof[5].0[l] > 0.0) & (det.0[l] > 0.0);
             !(adjugate & definite)
         }));
@@ -339,9 +338,8 @@ impl<const N: usize, const J: usize> Law<'_, N, J> {
             let layer_gain = smc.layer_rate[k] / diag;
             let phi = (k2 / layer_gain).max(smc.phi_min[k]);
             tau[k] = dy.tau[k] + k1s + k2 * (s[k] / phi).clamp(-1.0, 1.0);
-            rare = rare | tau[k].not_finite();
         }
-        (tau, rare)
+        (tau, rare | F64s::any_not_finite(&tau))
     }
 }
 

@@ -34,6 +34,14 @@ pub(super) struct LLines {
     rot: [F64s; 7],
     cross: [F64s; 7],
     cross2: [F64s; 7],
+    /// Lanes whose sampled rotation's `about_y` test is known without its five test
+    /// entries: a hold (the test of its pose, in `y_test`), or a line whose R₀, K R₀ and
+    /// K² R₀ have ±0 in the four tested off-y entries and K R₀, K² R₀ in R₁₁, with
+    /// R₀₁₁ > 0. Such a line's sampled entries are sums of ±0 (R₁₁: R₀₁₁ plus ±0) as long
+    /// as sin and cos of the turn are finite, and NaN otherwise: so the test is
+    /// `y_test` (true) and both finite.
+    y_known: Mask,
+    y_test: Mask,
 }
 
 impl LLines {
@@ -51,6 +59,8 @@ impl LLines {
                     for (r, &k) in out.rot.iter_mut().zip(&ENTRIES) {
                         r.0[l] = pose.rot[k];
                     }
+                    out.y_known.0[l] = true;
+                    out.y_test.0[l] = crate::dynamics::planar::about_y(&pose.rot);
                 }
                 TipTrajectory::Line {
                     start,
@@ -76,11 +86,29 @@ impl LLines {
                         out.cross[e].0[l] = turn_cross[k];
                         out.cross2[e].0[l] = turn_cross2[k];
                     }
+                    let zero = |m: &nalgebra::Matrix3<f64>, e: usize| m[ENTRIES[e]] == 0.0;
+                    out.y_known.0[l] = (2..7).all(|e| zero(turn_cross, e) && zero(turn_cross2, e))
+                        && (2..6).all(|e| zero(&start.rot, e))
+                        && start.rot[ENTRIES[6]] > 0.0;
+                    out.y_test.0[l] = true;
                 }
             }
         }
         out
     }
+}
+
+/// The entries of a target that a planar resolution reads, in [`LTarget::values`]' order.
+fn read(tg: &TipTarget) -> [f64; 7] {
+    [
+        tg.position.x,
+        tg.position.z,
+        tg.rotation[(0, 0)],
+        tg.rotation[(0, 2)],
+        tg.linear_velocity.x,
+        tg.linear_velocity.z,
+        tg.angular_velocity.y,
+    ]
 }
 
 /// The last sampled target, lane by lane, as the controllers hold it.
@@ -104,16 +132,7 @@ impl LTarget {
         let mut values = [ZERO; 7];
         let mut about_y = Mask::default();
         for (l, (tg, _)) in targets.iter().enumerate() {
-            let v = [
-                tg.position.x,
-                tg.position.z,
-                tg.rotation[(0, 0)],
-                tg.rotation[(0, 2)],
-                tg.linear_velocity.x,
-                tg.linear_velocity.z,
-                tg.angular_velocity.y,
-            ];
-            for (o, v) in values.iter_mut().zip(v) {
+            for (o, v) in values.iter_mut().zip(read(tg)) {
                 o.0[l] = v;
             }
             about_y.0[l] = crate::dynamics::planar::about_y(&tg.rotation);
@@ -166,7 +185,8 @@ impl LTarget {
         let turning = Mask(build(|l| need.0[l] & !lines.hold.0[l]));
         let (sn, cs) = self.trig.sin_cos(0, angle, turning);
         let vers = 1.0 - cs;
-        let r: [F64s; 7] = build(|e| lines.rot[e] + sn * lines.cross[e] + vers * lines.cross2[e]);
+        // R₀₀, R₀₂ of the sample (the rest only where `about_y` needs them).
+        let r: [F64s; 2] = build(|e| lines.rot[e] + sn * lines.cross[e] + vers * lines.cross2[e]);
         let line = [
             lines.start[0] + lines.delta[0] * s,
             lines.start[1] + lines.delta[1] * s,
@@ -185,17 +205,35 @@ impl LTarget {
             ZERO,
             ZERO,
         ];
-        let rot = build::<F64s, 7>(|e| F64s::select(lines.hold, lines.rot[e], r[e]));
         for ((v, line), hold) in self.values.iter_mut().zip(line).zip(hold) {
             *v = F64s::select(need, F64s::select(lines.hold, hold, line), *v);
         }
-        for l in 0..LANES {
-            if need.0[l] {
-                self.about_y.0[l] = (rot[2].0[l] == 0.0)
-                    & (rot[3].0[l] == 0.0)
-                    & (rot[4].0[l] == 0.0)
-                    & (rot[5].0[l] == 0.0)
-                    & (rot[6].0[l] > 0.0);
+        // `about_y` of the sampled rotation.
+        let finite = Mask(build(|l| {
+            lines.hold.0[l] | (sn.0[l].is_finite() & cs.0[l].is_finite())
+        }));
+        let known = lines.y_known & need;
+        self.about_y = Mask(build(|l| {
+            if known.0[l] {
+                lines.y_test.0[l] & finite.0[l]
+            } else {
+                self.about_y.0[l]
+            }
+        }));
+        let unknown = Mask(build(|l| need.0[l] & !lines.y_known.0[l]));
+        if unknown.any() {
+            let r: [F64s; 5] = build(|i| {
+                let e = i + 2;
+                lines.rot[e] + sn * lines.cross[e] + vers * lines.cross2[e]
+            });
+            for l in 0..LANES {
+                if unknown.0[l] {
+                    self.about_y.0[l] = (r[0].0[l] == 0.0)
+                        & (r[1].0[l] == 0.0)
+                        & (r[2].0[l] == 0.0)
+                        & (r[3].0[l] == 0.0)
+                        & (r[4].0[l] > 0.0);
+                }
             }
         }
         self.sampled = self.sampled | need;
@@ -232,4 +270,131 @@ pub(super) fn scaling(tau: F64s, quintic: Mask) -> (F64s, F64s) {
     let after = Mask(build(|l| !(tau.0[l] <= 0.0) & (tau.0[l] >= 1.0)));
     let s = F64s::select(before, ZERO, F64s::select(after, F64s::splat(1.0), s));
     (s, F64s::select(before | after, ZERO, ds))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::trajectory::rotation_exp;
+    use crate::dynamics::planar::about_y;
+    use crate::spatial::Pose;
+    use crate::trig::TrigCache;
+    use nalgebra::Vector3;
+
+    /// `FixedLoop::sample`, the scalar code the lanes restate.
+    fn scalar_sample(
+        line: &TipTrajectory,
+        target: &mut TipTarget,
+        target_t: &mut f64,
+        trig: &mut TrigCache<1>,
+        t: f64,
+    ) {
+        if t != *target_t {
+            let side = line.rest_side(t);
+            if side.is_none() || side != line.rest_side(*target_t) {
+                line.sample_with(t, target, |x| trig.sin_cos(0, x));
+            }
+            *target_t = t;
+        }
+    }
+
+    #[test]
+    fn the_laned_target_and_its_about_y_test_are_the_scalar_ones() {
+        let turned = |v: Vector3<f64>, p: Vector3<f64>| Pose::new(rotation_exp(&v), p);
+        let y = turned(Vector3::new(0.0, 0.4, 0.0), Vector3::new(1.0, 0.0, 2.0));
+        let off_x = turned(Vector3::new(0.2, 0.4, 0.0), Vector3::new(1.0, 0.0, 2.0));
+        let off_z = turned(Vector3::new(0.0, 0.4, 0.1), Vector3::new(-1.0, 0.0, 0.5));
+        let dp = Vector3::new(0.3, 0.0, -0.2);
+        let turn_y = Vector3::new(0.0, 0.3, 0.0);
+        let line = |start: Pose, turn: Vector3<f64>, t0: f64, d: f64, s: TimeScaling| {
+            TipTrajectory::line_by(start, dp, turn, t0, d, s).unwrap()
+        };
+        // Lanes 0, 1, 2, 6, 7 are known to turn about y; 4 and 5 need the tested entries
+        // (an oblique turn, a start off y); 3 holds a pose off y.
+        let lines = [
+            line(y, turn_y, 0.0, 1.0, TimeScaling::Cubic),
+            line(y, turn_y, 0.2, 1.0, TimeScaling::Quintic),
+            TipTrajectory::hold(y),
+            TipTrajectory::hold(off_x),
+            line(
+                y,
+                Vector3::new(0.1, 0.3, 0.05),
+                0.0,
+                1.0,
+                TimeScaling::Cubic,
+            ),
+            line(off_z, turn_y, 0.0, 0.6, TimeScaling::Cubic),
+            line(y, Vector3::zeros(), 0.0, 1.0, TimeScaling::Quintic),
+            line(
+                y,
+                Vector3::new(0.0, -0.5, 0.0),
+                0.5,
+                0.3,
+                TimeScaling::Cubic,
+            ),
+        ];
+        let refs: [&TipTrajectory; LANES] = std::array::from_fn(|l| &lines[l]);
+        let ll = LLines::gather(&refs);
+        assert_eq!(
+            ll.y_known.0,
+            [true, true, true, true, false, false, true, true]
+        );
+        let mut targets: Vec<TipTarget> = lines
+            .iter()
+            .map(|l| TipTarget::at_rest(&l.final_pose()))
+            .collect();
+        let mut times = [-1.0; LANES];
+        let mut trigs: [TrigCache<1>; LANES] = std::array::from_fn(|_| TrigCache::new());
+        let mut lt = {
+            let tg: [(&TipTarget, f64); LANES] = std::array::from_fn(|l| (&targets[l], times[l]));
+            LTarget::gather(&tg, LaneTrig::gather(trigs.each_ref().map(Some)))
+        };
+        let samples = [
+            0.0,
+            0.1,
+            0.1,
+            0.25,
+            0.5,
+            0.55,
+            f64::NAN,
+            0.9,
+            1.5,
+            f64::NAN,
+            2.0,
+            0.3,
+        ];
+        for (i, &t) in samples.iter().enumerate() {
+            // Every third sample leaves one lane out.
+            let active = Mask(build(|l| i % 3 != 0 || l != i % LANES));
+            lt.sample(&ll, F64s::splat(t), active);
+            for l in 0..LANES {
+                if active.0[l] {
+                    scalar_sample(&lines[l], &mut targets[l], &mut times[l], &mut trigs[l], t);
+                }
+                let tg = &targets[l];
+                let want = read(tg);
+                let got: [f64; 7] = std::array::from_fn(|e| lt.values[e].0[l]);
+                assert_eq!(
+                    got.map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "lane {l}, sample {i}"
+                );
+                assert_eq!(
+                    lt.about_y.0[l],
+                    about_y(&tg.rotation),
+                    "lane {l}, sample {i}"
+                );
+                assert_eq!(
+                    lt.t.0[l].to_bits(),
+                    times[l].to_bits(),
+                    "lane {l}, sample {i}"
+                );
+            }
+        }
+        // The off-y lanes were tested off y, the others about y (NaN samples aside).
+        assert_eq!(
+            lt.about_y.0,
+            [true, true, true, false, false, false, true, true]
+        );
+    }
 }
