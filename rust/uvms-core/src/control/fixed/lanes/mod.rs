@@ -235,7 +235,7 @@ fn advance<const N: usize, const J: usize>(
             fd: lp.fd_step,
             attitude: lp.kin.attitude,
             run,
-            lines: LLines::gather(&line_of),
+            lines: &LLines::gather(&line_of),
             s: &mut s,
         });
         (dt, s, out)
@@ -310,7 +310,7 @@ struct Period<'a, const N: usize, const J: usize> {
     /// Whether the task kinematics evaluate the attitude terms.
     attitude: bool,
     run: Mask,
-    lines: LLines,
+    lines: &'a LLines,
     s: &'a mut State<N, J>,
 }
 
@@ -411,7 +411,7 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
     fn resolve(&mut self, at: &LCfg<J>, t: F64s, active: Mask) -> Resolution<N> {
         let s = &mut *self.s;
         let r = self.core.r;
-        s.target.sample(&self.lines, t, active);
+        s.target.sample(self.lines, t, active);
         let [r00, r02, r20, r21, r22] = at.rotation();
         let (roll, pitch, c_roll) = if self.attitude {
             config::roll_pitch(r20, r21, r22)
@@ -428,15 +428,13 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
         } else {
             target::scaling((t - s.t0) / r.kappa_ramp, Mask::default()).0
         };
-        let v = s.target.values;
         let inp = Inputs {
             pos: [at.pos[0], at.pos[2]],
             rot: [r00, r02, r20, r22],
-            q: at.q,
-            target: [v[0], v[1], v[2], v[3]],
-            twist: [v[4], v[5], v[6]],
+            q: &at.q,
+            target: &s.target.values,
             soft,
-            gamma: s.gamma,
+            gamma: &s.gamma,
             g_att,
         };
         let out = self.core.run(&inp, &mut s.trig, active);

@@ -88,20 +88,20 @@ pub(super) fn angle(c: F64s, s: F64s) -> F64s {
     out
 }
 
-/// One resolution's inputs, lane by lane.
-pub(super) struct Inputs<const N: usize, const J: usize> {
+/// One resolution's inputs, lane by lane (the arrays by reference: copied, they cost a
+/// memcpy each per resolution).
+pub(super) struct Inputs<'a, const N: usize, const J: usize> {
     /// Vehicle origin x, z (earth frame).
     pub pos: [F64s; 2],
     /// Attitude matrix entries r00, r02, r20, r22.
     pub rot: [F64s; 4],
-    pub q: [F64s; J],
-    /// Tool target: origin x, z, and its rotation's (cos, sin) = (R₀₀, R₀₂).
-    pub target: [F64s; 4],
-    /// Target twist rows x, z, ω_y.
-    pub twist: [F64s; 3],
+    pub q: &'a [F64s; J],
+    /// Tool target: origin x, z, its rotation's (cos, sin) = (R₀₀, R₀₂), and its twist
+    /// rows x, z, ω_y ([`super::target::LTarget::values`]).
+    pub target: &'a [F64s; 7],
     /// The soft start's ramp at this time.
     pub soft: F64s,
-    pub gamma: [F64s; N],
+    pub gamma: &'a [F64s; N],
     /// ∂J_p3/∂ω_y, where J_p3 is weighted.
     pub g_att: F64s,
 }
@@ -128,7 +128,7 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
     // (Negated comparisons where the scalar code has them: NaN takes the same side.)
     #[allow(clippy::neg_cmp_op_on_partial_ord)]
     #[inline(always)]
-    pub fn run(&self, inp: &Inputs<N, J>, trig: &mut LaneTrig<J>, active: Mask) -> Outputs<N> {
+    pub fn run(&self, inp: &Inputs<'_, N, J>, trig: &mut LaneTrig<J>, active: Mask) -> Outputs<N> {
         let (model, p, r) = (self.model, self.backend, self.r);
         let nb = J + 1;
         // Body poses, streamed: each body's origin and its share of r_CG − r_CB.
@@ -163,7 +163,7 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
             dz += z;
         }
         let tip = w.compose(&LPose::splat(&p.tip));
-        let [tx, tz, cd, sd] = inp.target;
+        let [tx, tz, cd, sd, ..] = *inp.target;
         let (ct, st) = (tip.r00, tip.r02);
         let eo = angle(cd * ct + sd * st, sd * ct - cd * st);
         let error = [tx - tip.px, tz - tip.pz, eo];
@@ -190,7 +190,7 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
             jac[col] = [a * (tip.pz - pz[i]), -a * (tip.px - px[i]), F64s::splat(a)];
             jd[col] = [a * (sz - pz[i] * sw), ZERO, -a * (sx - px[i] * sw)];
         }
-        let vt: [F64s; 3] = build(|a| inp.twist[a] + r.task_gain * error[a]);
+        let vt: [F64s; 3] = build(|a| inp.target[4 + a] + r.task_gain * error[a]);
         // J Jᵀ's lower triangle [a₀₀, a₁₀, a₂₀, a₁₁, a₂₁, a₂₂] (the scalar code computes
         // the upper one too, with the same products). Columns 0 and 1 (surge and heave)
         // have no ω_y row: their products with it are ±0, which leave the +0 sum +0, so

@@ -40,18 +40,23 @@ pub(super) fn control<const N: usize, const J: usize>(
         let st: [&State; LANES] =
             std::array::from_fn(|l| if run.0[l] { states[l] } else { states[first] });
         let mut trig = LaneTrig::gather(src.map(|l| Some(&l.backend.trig)));
+        let plant = LCfg {
+            pos: build(|i| F64s::from_fn(|l| st[l].position[i])),
+            att: build(|i| F64s::from_fn(|l| st[l].attitude.coords[i])),
+            q: build(|i| F64s::from_fn(|l| st[l].q[i])),
+        };
+        let zeta = build(|c| F64s::from_fn(|l| st[l].zeta[c]));
+        let x = LCfg::gather(&src.map(|l| &l.x));
+        let zeta_d = build(|c| F64s::from_fn(|l| src[l].zeta_d[c]));
+        let zeta_d_dot = build(|c| F64s::from_fn(|l| src[l].zeta_d_dot[c]));
         let out = crate::lanes::dispatch(Law {
             model,
             smc: &src[first].smc,
-            plant: LCfg {
-                pos: build(|i| F64s::from_fn(|l| st[l].position[i])),
-                att: build(|i| F64s::from_fn(|l| st[l].attitude.coords[i])),
-                q: build(|i| F64s::from_fn(|l| st[l].q[i])),
-            },
-            zeta: build(|c| F64s::from_fn(|l| st[l].zeta[c])),
-            x: LCfg::gather(&src.map(|l| &l.x)),
-            zeta_d: build(|c| F64s::from_fn(|l| src[l].zeta_d[c])),
-            zeta_d_dot: build(|c| F64s::from_fn(|l| src[l].zeta_d_dot[c])),
+            plant: &plant,
+            zeta: &zeta,
+            x: &x,
+            zeta_d: &zeta_d,
+            zeta_d_dot: &zeta_d_dot,
             trig: &mut trig,
             run,
         });
@@ -107,18 +112,19 @@ pub(super) fn agree<const N: usize, const J: usize>(
 }
 
 /// The control law's inputs for one lane group (each lane's plant state and reference),
-/// as one dispatched operation; its output is τ_command (N) and the rare lanes.
+/// as one dispatched operation; its output is τ_command (N) and the rare lanes. (The
+/// lanes' arrays by reference: moved into the call, they cost a memcpy.)
 struct Law<'a, const N: usize, const J: usize> {
     model: &'a Model,
     /// The first loop's gains (shared by the lanes: [`agree`]).
     smc: &'a super::super::Smc<N>,
     /// The plant's configuration and ζ.
-    plant: LCfg<J>,
-    zeta: [F64s; N],
+    plant: &'a LCfg<J>,
+    zeta: &'a [F64s; N],
     /// The reference configuration, ζ_d and ζ̇_d.
-    x: LCfg<J>,
-    zeta_d: [F64s; N],
-    zeta_d_dot: [F64s; N],
+    x: &'a LCfg<J>,
+    zeta_d: &'a [F64s; N],
+    zeta_d_dot: &'a [F64s; N],
     trig: &'a mut LaneTrig<J>,
     run: Mask,
 }
@@ -262,7 +268,7 @@ impl<const N: usize, const J: usize> Law<'_, N, J> {
     #[inline(always)]
     fn run(self) -> ([F64s; N], Mask) {
         let smc = self.smc;
-        let (p, x, z, zd) = (&self.plant, &self.x, &self.zeta, &self.zeta_d);
+        let (p, x, z, zd) = (self.plant, self.x, self.zeta, self.zeta_d);
         // `Planar::pose_error`, its pitch-only branch (ζ's vehicle rows are u, w, q_pitch).
         let pitch_only = |a: &[F64s; 4], l: usize| (a[0].0[l] == 0.0) & (a[2].0[l] == 0.0);
         let mut rare = Mask(build(|l| !(pitch_only(&p.att, l) & pitch_only(&x.att, l))));
