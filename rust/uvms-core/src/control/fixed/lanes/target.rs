@@ -45,6 +45,13 @@ pub(super) struct LLines {
 }
 
 impl LLines {
+    /// Entry `e` of [`ENTRIES`] of the sampled rotation R₀ + sin θ K R₀ + (1 − cos θ) K² R₀,
+    /// from sin θ and 1 − cos θ (`TipTrajectory::sample_with`'s Rodrigues form).
+    #[inline(always)]
+    fn entry(&self, e: usize, sn: F64s, vers: F64s) -> F64s {
+        self.rot[e] + sn * self.cross[e] + vers * self.cross2[e]
+    }
+
     pub fn gather(lines: &[&TipTrajectory; LANES]) -> Self {
         // (A hold's duration 1, not 0: its unused τ stays finite.)
         let mut out = Self {
@@ -186,7 +193,7 @@ impl LTarget {
         let (sn, cs) = self.trig.sin_cos(0, angle, turning);
         let vers = 1.0 - cs;
         // R₀₀, R₀₂ of the sample (the rest only where `about_y` needs them).
-        let r: [F64s; 2] = build(|e| lines.rot[e] + sn * lines.cross[e] + vers * lines.cross2[e]);
+        let r: [F64s; 2] = build(|e| lines.entry(e, sn, vers));
         let line = [
             lines.start[0] + lines.delta[0] * s,
             lines.start[1] + lines.delta[1] * s,
@@ -222,10 +229,7 @@ impl LTarget {
         }));
         let unknown = Mask(build(|l| need.0[l] & !lines.y_known.0[l]));
         if unknown.any() {
-            let r: [F64s; 5] = build(|i| {
-                let e = i + 2;
-                lines.rot[e] + sn * lines.cross[e] + vers * lines.cross2[e]
-            });
+            let r: [F64s; 5] = build(|i| lines.entry(i + 2, sn, vers));
             for l in 0..LANES {
                 if unknown.0[l] {
                     self.about_y.0[l] = (r[0].0[l] == 0.0)
@@ -302,6 +306,14 @@ mod tests {
     fn the_laned_target_and_its_about_y_test_are_the_scalar_ones() {
         let turned = |v: Vector3<f64>, p: Vector3<f64>| Pose::new(rotation_exp(&v), p);
         let y = turned(Vector3::new(0.0, 0.4, 0.0), Vector3::new(1.0, 0.0, 2.0));
+        // The same start with −0 in its off-y entries (equal to +0 for `y_known`).
+        let y_neg0 = {
+            let mut p = y;
+            for k in [1, 3, 5, 7] {
+                p.rot[k] = -0.0;
+            }
+            p
+        };
         let off_x = turned(Vector3::new(0.2, 0.4, 0.0), Vector3::new(1.0, 0.0, 2.0));
         let off_z = turned(Vector3::new(0.0, 0.4, 0.1), Vector3::new(-1.0, 0.0, 0.5));
         let dp = Vector3::new(0.3, 0.0, -0.2);
@@ -309,11 +321,13 @@ mod tests {
         let line = |start: Pose, turn: Vector3<f64>, t0: f64, d: f64, s: TimeScaling| {
             TipTrajectory::line_by(start, dp, turn, t0, d, s).unwrap()
         };
-        // Lanes 0, 1, 2, 6, 7 are known to turn about y; 4 and 5 need the tested entries
-        // (an oblique turn, a start off y); 3 holds a pose off y.
+        // Lanes 0, 1, 2, 3, 6, 7 have their `about_y` test known without the tested entries
+        // (`y_known`): lines about y (lane 1 from a start with −0 off-y entries), a hold on
+        // y (2) and one off it (3, known to fail). Lanes 4 and 5 need the tested entries (an
+        // oblique turn, a start off y).
         let lines = [
             line(y, turn_y, 0.0, 1.0, TimeScaling::Cubic),
-            line(y, turn_y, 0.2, 1.0, TimeScaling::Quintic),
+            line(y_neg0, turn_y, 0.2, 1.0, TimeScaling::Quintic),
             TipTrajectory::hold(y),
             TipTrajectory::hold(off_x),
             line(
@@ -362,6 +376,10 @@ mod tests {
             f64::NAN,
             2.0,
             0.3,
+            f64::INFINITY,
+            0.4,
+            f64::NEG_INFINITY,
+            0.6,
         ];
         for (i, &t) in samples.iter().enumerate() {
             // Every third sample leaves one lane out.
