@@ -131,6 +131,16 @@ impl Thrusters {
         {
             return 1.0;
         }
+        self.bounded(tau_free, out)
+    }
+
+    /// [`Allocation::Bounded`] where T⁺ τ leaves a limit: the bounded least-squares thrusts
+    /// in `out`, and the fraction of the wrench produced. (Out of line: it is the rare case,
+    /// and inlined it made every allocation's frame larger.)
+    #[cold]
+    #[inline(never)]
+    fn bounded(&self, tau_free: &[f64], out: &mut [f64]) -> f64 {
+        let k = self.list.len();
         let mut lower = [0.0; allocation::MAX_THRUSTERS];
         let mut upper = [0.0; allocation::MAX_THRUSTERS];
         for (j, t) in self.list.iter().enumerate() {

@@ -53,19 +53,6 @@ impl<const J: usize> LCfg<J> {
         }
     }
 
-    /// Lane `l` set to `x`.
-    pub fn set_lane(&mut self, l: usize, x: &Cfg<J>) {
-        for i in 0..3 {
-            self.pos[i].0[l] = x.pos[i];
-        }
-        for i in 0..4 {
-            self.att[i].0[l] = x.att.coords[i];
-        }
-        for i in 0..J {
-            self.q[i].0[l] = x.q[i];
-        }
-    }
-
     /// `FixedLoop::add`: x ⊕ h d, the quaternion renormalised.
     #[inline(always)]
     pub fn add(&self, d: &LRate<J>, h: f64) -> Self {
@@ -104,6 +91,63 @@ impl<const J: usize> LCfg<J> {
         for i in 0..J {
             self.q[i] += (k1.q[i] + k2.q[i] * 2.0 + k3.q[i] * 2.0 + k4.q[i]) * c;
         }
+    }
+
+    /// `FixedLoop::flow_pair` for the planar ζ = [u, w, q_pitch, q̇] in the `run` lanes:
+    /// x ⊕ h ζ and x ⊕ (−h) ζ along the exact flow of constant ζ (the other lanes keep x).
+    /// nalgebra's arithmetic written out: `axpy` (h q̇ + q), `UnitQuaternion * Vector3`,
+    /// `UnitQuaternion::from_scaled_axis` (the exponential of (0, ω h / 2): the identity
+    /// where |ω h / 2|² ≤ ε², else (ω h / 2 · sin n / n, cos n) with n = |ω h / 2|, sin and
+    /// cos by libm lane by lane), the conjugate turn for −h, and the quaternion products.
+    #[inline(always)]
+    pub fn flow_pair<const N: usize>(&self, zeta: &[F64s; N], h: f64, run: Mask) -> (Self, Self) {
+        let v = [zeta[0], ZERO, zeta[1]];
+        let w = [ZERO, zeta[2], ZERO];
+        let dp = rotate(&self.att, &v).map(|c| c * h);
+        let half: [F64s; 3] = build(|i| (w[i] * h) / 2.0);
+        let nn = ZERO + ((half[0] * half[0] + half[1] * half[1]) + half[2] * half[2]);
+        let eps = f64::EPSILON;
+        let turning = Mask(build(|l| run.0[l] & !(nn.0[l] <= eps * eps)));
+        let n = nn.sqrt();
+        let (mut sn, mut cs) = (ZERO, ZERO);
+        for l in 0..LANES {
+            if turning.0[l] {
+                (sn.0[l], cs.0[l]) = (n.0[l].sin(), n.0[l].cos());
+            }
+        }
+        let k = sn / n;
+        let one = F64s::splat(1.0);
+        let turn = [
+            F64s::select(turning, half[0] * k, ZERO),
+            F64s::select(turning, half[1] * k, ZERO),
+            F64s::select(turning, half[2] * k, ZERO),
+            F64s::select(turning, cs, one),
+        ];
+        // The identity (+0 imaginary parts) where the turn has none, else the conjugate.
+        let still = Mask(build(|l| {
+            (turn[0].0[l] == 0.0) & (turn[1].0[l] == 0.0) & (turn[2].0[l] == 0.0)
+        }));
+        let back = [
+            F64s::select(still, turn[0], -turn[0]),
+            F64s::select(still, turn[1], -turn[1]),
+            F64s::select(still, turn[2], -turn[2]),
+            turn[3],
+        ];
+        let (att_p, att_m) = (product(&self.att, &turn), product(&self.att, &back));
+        let qdot = |i: usize| zeta[N - J + i];
+        let pick = |a: F64s, b: F64s| F64s::select(run, a, b);
+        (
+            Self {
+                pos: build(|i| pick(self.pos[i] + dp[i], self.pos[i])),
+                att: build(|i| pick(att_p[i], self.att[i])),
+                q: build(|i| pick(qdot(i) * h + self.q[i], self.q[i])),
+            },
+            Self {
+                pos: build(|i| pick(self.pos[i] - dp[i], self.pos[i])),
+                att: build(|i| pick(att_m[i], self.att[i])),
+                q: build(|i| pick(qdot(i) * -h + self.q[i], self.q[i])),
+            },
+        )
     }
 
     /// The entries R₀₀, R₀₂, R₂₀, R₂₁, R₂₂ of the attitude's rotation matrix

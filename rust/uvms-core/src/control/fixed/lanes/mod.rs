@@ -8,10 +8,9 @@
 //! Each lane's result is [`FixedLoop::advance_reference`]'s for that environment, bit for
 //! bit: the same operations in the same order as the scalar code, in `resolve` (the
 //! redundancy resolution: `Planar::task` and `FixedLoop::resolve`), `config` (the
-//! configuration's arithmetic) and `target` (the tool-target sampling). The central
-//! difference's flow runs per lane by the scalar code itself, once per period. The
-//! trigonometry caches of each lane are kept as the scalar code keeps them: the series
-//! where it applies, libm per lane where it does not.
+//! configuration's arithmetic, the central difference's flow included) and `target` (the
+//! tool-target sampling). The trigonometry caches of each lane are kept as the scalar
+//! code keeps them: the series where it applies, libm per lane where it does not.
 //!
 //! The rare paths are not restated: a lane whose resolution needs damping (σ_min below
 //! the threshold, or a trace test that fails), LDLᵀ for an ill-scaled J Jᵀ, a tool target
@@ -230,7 +229,6 @@ fn advance<const N: usize, const J: usize>(
                 r: &lp.resolver,
                 has_att: lp.resolver.w3 != [0.0; 2],
             },
-            first: lp,
             steps: lp.reference_steps(dt),
             fd: lp.fd_step,
             attitude: lp.kin.attitude,
@@ -302,8 +300,6 @@ struct Results<const N: usize> {
 /// `FixedLoop::advance_reference` on lanes, as one dispatched call.
 struct Period<'a, const N: usize, const J: usize> {
     core: Core<'a, N, J>,
-    /// The first loop, for its settings (shared by all lanes).
-    first: &'a Loop<N, J>,
     /// RK4 steps and their length (s).
     steps: (usize, f64),
     fd: f64,
@@ -388,15 +384,7 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
         }
         let (x, t, fd, run) = (self.s.x, self.s.t, self.fd, self.run);
         let at = resolve!(&x, t, run);
-        let (mut xp, mut xm) = (x, x);
-        for l in 0..LANES {
-            if run.0[l] {
-                let z = SVector::from_fn(|c, _| at.zeta[c].0[l]);
-                let (p, m) = self.first.flow_pair(&x.lane(l), &z, fd);
-                xp.set_lane(l, &p);
-                xm.set_lane(l, &m);
-            }
-        }
+        let (xp, xm) = x.flow_pair(&at.zeta, fd, run);
         let zp = resolve!(&xp, t + fd, run).zeta;
         let zm = resolve!(&xm, t - fd, run).zeta;
         Results {
@@ -611,6 +599,68 @@ mod tests {
             assert!(rare.iter().all(|m| !m.any()), "{method:?}: {rare:?}");
         }
         lanes_against_scalar(Method::Proposed, None, Some(3), 12);
+    }
+
+    /// `paper-planar`, its nominal model (no payload) and its compiled residual-mode loop.
+    pub(super) fn paper_loop() -> (Model, Model, Box<dyn Controller>) {
+        let model = Model::preset("paper-planar").unwrap();
+        let nominal = model.with_payload(0.0, 0.0).unwrap();
+        let cfg = TaskConfig {
+            action_mode: ActionMode::Residual,
+            ..TaskConfig::default()
+        };
+        let general = crate::env::controller::general(&model, &cfg).unwrap();
+        let ctl = super::super::compile(general, &nominal);
+        (model, nominal, ctl)
+    }
+
+    #[test]
+    fn the_laned_flow_pair_is_the_scalar_one_bit_for_bit() {
+        let (_, _, mut ctl) = paper_loop();
+        let lp = ctl
+            .as_any_mut()
+            .and_then(|a| a.downcast_mut::<Loop<6, 3>>())
+            .expect("a planar loop of 3 joints");
+        let mut rng = 11u64;
+        let mut u = || uniform(&mut rng);
+        // Pitch rates: none (±0), below the identity's threshold (|ω h / 2|² ≤ ε²) at the
+        // small h, ordinary, large, and NaN.
+        let rates = [0.0, -0.0, 1e-11, -1e-11, 0.3, -2.0, f64::NAN, 40.0];
+        let cfgs: [super::super::Cfg<3>; LANES] = std::array::from_fn(|_| super::super::Cfg {
+            pos: Vector3::new(u(), 0.0, u()),
+            att: UnitQuaternion::from_euler_angles(0.0, u(), 0.0),
+            q: SVector::from_fn(|_, _| u()),
+        });
+        let zetas: [SVector<f64, 6>; LANES] = std::array::from_fn(|l| {
+            let mut z = SVector::from_fn(|_, _| u());
+            z[2] = rates[l];
+            z
+        });
+        let x = LCfg::gather(&cfgs.each_ref());
+        let zeta: [F64s; 6] = build(|c| F64s::from_fn(|l| zetas[l][c]));
+        // Bit for bit, every NaN as one (the sign and payload of a NaN depend on which
+        // operand the compiled code puts first; a NaN lane fails either way).
+        let bits = |c: &super::super::Cfg<3>| {
+            let b = |x: &f64| if x.is_nan() { u64::MAX } else { x.to_bits() };
+            let mut v: Vec<u64> = c.pos.iter().map(b).collect();
+            v.extend(c.att.coords.iter().map(b));
+            v.extend(c.q.iter().map(b));
+            v
+        };
+        for h in [1e-6, 0.05] {
+            // Lane 5 not run: it keeps x.
+            let run = Mask(build(|l| l != 5));
+            let (p, m) = x.flow_pair(&zeta, h, run);
+            for l in 0..LANES {
+                let (sp, sm) = if run.0[l] {
+                    lp.flow_pair(&cfgs[l], &zetas[l], h)
+                } else {
+                    (cfgs[l], cfgs[l])
+                };
+                assert_eq!(bits(&p.lane(l)), bits(&sp), "x ⊕ h ζ, lane {l}, h {h}");
+                assert_eq!(bits(&m.lane(l)), bits(&sm), "x ⊕ (−h) ζ, lane {l}, h {h}");
+            }
+        }
     }
 
     #[test]

@@ -6,8 +6,10 @@
 //! Each lane's commanded τ is the scalar code's bit for bit: the same operations in the
 //! same order (nalgebra 0.35's for its matrix products: a column-by-column `gemv`, each
 //! entry (a₀ b₀ + a₁ b₁) + a₂ b₂ …), and the same factorisations (`SpdFactor`: the
-//! adjugate for a 3 x 3 block, LDLᵀ otherwise). Thruster allocation and torque limits
-//! (`apply_actuators`, whose active set depends on the data) then run per lane.
+//! adjugate for a 3 x 3 block, LDLᵀ otherwise). Then `apply_actuators`: the thrusts
+//! T⁺ τ and their wrench on lanes, kept where they are within every limit (the common
+//! case); a lane with a thrust beyond a limit (whose active set depends on the data), or
+//! another allocation method, runs it by the scalar code.
 //!
 //! The rare paths are not restated: a lane whose attitude or reference attitude is not a
 //! pure pitch, whose 3 x 3 block needs LDLᵀ (entries beyond about 1e±100), whose blocks
@@ -22,6 +24,7 @@ use super::{Loop, ZERO};
 use crate::control::smc::apply_actuators;
 use crate::lanes::{build, F64s, Mask, LANES};
 use crate::linalg::cofactors3;
+use crate::model::allocation::{Allocation, MAX_THRUSTERS};
 use crate::model::Model;
 use crate::state::State;
 use nalgebra::SVector;
@@ -62,6 +65,9 @@ pub(super) fn control<const N: usize, const J: usize>(
         });
         (trig, out)
     };
+    let common = Mask(build(|l| run.0[l] & !rare.0[l]));
+    let (wrench, within) = allocate(model, &tau, loops, common);
+    let nf = N - J;
     let mut done = [false; LANES];
     for (l, lp) in loops.iter_mut().enumerate() {
         let Some(lp) = lp else { continue };
@@ -71,16 +77,69 @@ pub(super) fn control<const N: usize, const J: usize>(
         }
         lp.tau_command = SVector::from_fn(|c, _| tau[c].0[l]);
         trig.scatter(l, &mut lp.backend.trig);
-        apply_actuators(
-            model,
-            lp.smc.allocation,
-            lp.tau_command.as_slice(),
-            &mut lp.thrust,
-            &mut lp.tau_applied,
-        );
+        if within.0[l] && lp.smc.allocation == Allocation::Bounded {
+            // `apply_actuators` where T⁺ τ is within every limit: its thrusts are in
+            // `lp.thrust` already, and its wrench in `wrench`.
+            for (i, w) in wrench.iter().take(nf).enumerate() {
+                lp.tau_applied[i] = w.0[l];
+            }
+            for (k, j) in model.joints.iter().enumerate() {
+                let t = lp.tau_command[nf + k];
+                lp.tau_applied[nf + k] = t.clamp(-j.max_torque, j.max_torque);
+            }
+        } else {
+            apply_actuators(
+                model,
+                lp.smc.allocation,
+                lp.tau_command.as_slice(),
+                &mut lp.thrust,
+                &mut lp.tau_applied,
+            );
+        }
         done[l] = true;
     }
     (done, rare & run)
+}
+
+/// The thrusts F = T⁺ τ_free of `apply_actuators` (`Thrusters::allocate`) in the `lanes`,
+/// written into each lane's `thrust`, and their wrench T F (`Thrusters::wrench`), lane by
+/// lane: each sum as `Iterator::sum`'s (from −0, in the same order). Returns the wrench and
+/// the lanes whose thrusts are within every limit (where `Allocation::Bounded` keeps them;
+/// none without thrusters or with more than [`MAX_THRUSTERS`]). The other lanes' `thrust`
+/// is overwritten by `apply_actuators` after this.
+fn allocate<const N: usize, const J: usize>(
+    model: &Model,
+    tau: &[F64s; N],
+    loops: &mut [Option<&mut Loop<N, J>>; LANES],
+    lanes: Mask,
+) -> ([F64s; 6], Mask) {
+    let th = &model.thrusters;
+    let nf = N - J;
+    let mut wrench = [F64s::splat(-0.0); 6];
+    if th.is_empty() || th.len() > MAX_THRUSTERS || nf > 6 || !lanes.any() {
+        return (wrench, Mask::default());
+    }
+    let mut within = lanes;
+    for (j, t) in th.list.iter().enumerate() {
+        let mut f = F64s::splat(-0.0);
+        for (i, &ti) in tau.iter().take(nf).enumerate() {
+            f += F64s::splat(th.allocation[(j, i)]) * ti;
+        }
+        within = Mask(build(|l| {
+            within.0[l] & (f.0[l] <= t.max_thrust) & (f.0[l] >= t.min_thrust)
+        }));
+        for (i, w) in wrench.iter_mut().take(nf).enumerate() {
+            *w += F64s::splat(th.config_free[(i, j)]) * f;
+        }
+        for (l, lp) in loops.iter_mut().enumerate() {
+            if let Some(lp) = lp {
+                if lanes.0[l] {
+                    lp.thrust[j] = f.0[l];
+                }
+            }
+        }
+    }
+    (wrench, within)
 }
 
 /// Whether the loops' SMC gains equal the first one's, and `model` is in still water (the
@@ -355,7 +414,6 @@ mod tests {
     use super::super::tests::uniform;
     use crate::control::trajectory::{TimeScaling, TipTrajectory};
     use crate::control::Controller;
-    use crate::env::{ActionMode, TaskConfig};
     use crate::lanes::LANES;
     use crate::model::Model;
     use crate::state::State;
@@ -382,18 +440,12 @@ mod tests {
     /// state bit for bit, the failing lane failing alike (by the scalar code).
     #[test]
     fn the_laned_smc_is_the_scalar_one_bit_for_bit() {
-        let model = Model::preset("paper-planar").unwrap();
-        let nominal = model.with_payload(0.0, 0.0).unwrap();
-        let cfg = TaskConfig {
-            action_mode: ActionMode::Residual,
-            ..TaskConfig::default()
-        };
-        let general = crate::env::controller::general(&model, &cfg).unwrap();
-        let ctl = super::super::super::compile(general, &nominal);
+        let (model, nominal, ctl) = super::super::tests::paper_loop();
         let mut rng = 11u64;
-        let (mut laned, mut scalar) = (Vec::new(), Vec::new());
+        let (mut laned, mut scalar, mut starts) = (Vec::new(), Vec::new(), Vec::new());
         for l in 0..LANES {
             let start = state(&model, &mut rng, 0.0);
+            starts.push(start.clone());
             let mut data = crate::Data::new(&model);
             let rot = start.attitude.to_rotation_matrix().into_inner();
             crate::dynamics::kinematics::update(
@@ -419,10 +471,17 @@ mod tests {
             scalar.push(c);
         }
         let mut failed = 0;
+        // Lanes whose thrusts are within every limit (on lanes) and at a limit (by the
+        // scalar code's bounded allocation).
+        let mut saturated = [0; 2];
         for round in 0..12 {
             let speed = if round % 2 == 0 { 0.05 } else { 1.0 };
-            let mut states: Vec<State> =
-                (0..LANES).map(|_| state(&model, &mut rng, speed)).collect();
+            // Every third round at the start states, near the references: small thrusts.
+            let mut states: Vec<State> = if round % 3 == 2 {
+                starts.clone()
+            } else {
+                (0..LANES).map(|_| state(&model, &mut rng, speed)).collect()
+            };
             if round == 7 {
                 states[5].zeta[1] = f64::NAN;
             }
@@ -444,6 +503,11 @@ mod tests {
                 }
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 let (a, b) = (laned[l].actuators(), scalar[l].actuators());
+                let at_limit =
+                    b.0.iter()
+                        .zip(&nominal.thrusters.list)
+                        .any(|(f, t)| *f >= t.max_thrust || *f <= t.min_thrust);
+                saturated[usize::from(at_limit)] += 1;
                 assert_eq!(bits(a.0), bits(b.0), "thrusts, lane {l}, round {round}");
                 assert_eq!(bits(a.1), bits(b.1), "τ, lane {l}, round {round}");
                 assert!(
@@ -453,5 +517,6 @@ mod tests {
             }
         }
         assert_eq!(failed, 1);
+        assert!(saturated[0] > 0 && saturated[1] > 0, "{saturated:?}");
     }
 }
