@@ -99,6 +99,8 @@ impl<const J: usize> LCfg<J> {
     /// `UnitQuaternion::from_scaled_axis` (the exponential of (0, ω h / 2): the identity
     /// where |ω h / 2|² ≤ ε², else (ω h / 2 · sin n / n, cos n) with n = |ω h / 2|, sin and
     /// cos by libm lane by lane), the conjugate turn for −h, and the quaternion products.
+    // (`!(x <= c)`: a NaN turns, as in nalgebra's `exp_eps`.)
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     #[inline(always)]
     pub fn flow_pair<const N: usize>(&self, zeta: &[F64s; N], h: f64, run: Mask) -> (Self, Self) {
         let v = [zeta[0], ZERO, zeta[1]];

@@ -626,11 +626,19 @@ mod tests {
         // Pitch rates: none (±0), below the identity's threshold (|ω h / 2|² ≤ ε²) at the
         // small h, ordinary, large, and NaN.
         let rates = [0.0, -0.0, 1e-11, -1e-11, 0.3, -2.0, f64::NAN, 40.0];
-        let cfgs: [super::super::Cfg<3>; LANES] = std::array::from_fn(|_| super::super::Cfg {
+        let mut cfgs: [super::super::Cfg<3>; LANES] = std::array::from_fn(|_| super::super::Cfg {
             pos: Vector3::new(u(), 0.0, u()),
             att: UnitQuaternion::from_euler_angles(0.0, u(), 0.0),
             q: SVector::from_fn(|_, _| u()),
         });
+        // Lane 1 (rate −0) from an attitude with −0 in i and k, where the identity turn and
+        // its conjugate (−0 imaginary parts) give different products; lanes 2 and 3 (below
+        // the identity's threshold at the small h) at zero and small pitch, where a turn
+        // of 5e-18 rad would show.
+        let (s, c) = (0.2f64.sin(), 0.2f64.cos());
+        cfgs[1].att = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, -0.0, s, -0.0));
+        cfgs[2].att = UnitQuaternion::identity();
+        cfgs[3].att = UnitQuaternion::from_euler_angles(0.0, 1e-3, 0.0);
         let zetas: [SVector<f64, 6>; LANES] = std::array::from_fn(|l| {
             let mut z = SVector::from_fn(|_, _| u());
             z[2] = rates[l];
@@ -648,8 +656,8 @@ mod tests {
             v
         };
         for h in [1e-6, 0.05] {
-            // Lane 5 not run: it keeps x.
-            let run = Mask(build(|l| l != 5));
+            // Lane 5 not run at the small h: it keeps x.
+            let run = Mask(build(|l| h > 0.01 || l != 5));
             let (p, m) = x.flow_pair(&zeta, h, run);
             for l in 0..LANES {
                 let (sp, sm) = if run.0[l] {

@@ -116,7 +116,17 @@ fn allocate<const N: usize, const J: usize>(
     let th = &model.thrusters;
     let nf = N - J;
     let mut wrench = [F64s::splat(-0.0); 6];
-    if th.is_empty() || th.len() > MAX_THRUSTERS || nf > 6 || !lanes.any() {
+    let sized = loops
+        .iter()
+        .flatten()
+        .all(|lp| lp.thrust.len() == th.len() && lp.tau_applied.len() == N);
+    if th.is_empty()
+        || th.len() > MAX_THRUSTERS
+        || nf > 6
+        || nf != model.nfree_vehicle()
+        || !sized
+        || !lanes.any()
+    {
         return (wrench, Mask::default());
     }
     let mut within = lanes;
