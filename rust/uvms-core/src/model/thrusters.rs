@@ -135,8 +135,8 @@ impl Thrusters {
     }
 
     /// [`Allocation::Bounded`] where T⁺ τ leaves a limit: the bounded least-squares thrusts
-    /// in `out`, and the fraction of the wrench produced. (Out of line: it is the rare case,
-    /// and inlined it made every allocation's frame larger.)
+    /// in `out`, and the fraction of the wrench produced. (Out of line, as the rare case, so
+    /// that the common path's code stays small; its effect was not measured on its own.)
     #[cold]
     #[inline(never)]
     fn bounded(&self, tau_free: &[f64], out: &mut [f64]) -> f64 {

@@ -116,15 +116,11 @@ fn allocate<const N: usize, const J: usize>(
     let th = &model.thrusters;
     let nf = N - J;
     let mut wrench = [F64s::splat(-0.0); 6];
-    let sized = loops
-        .iter()
-        .flatten()
-        .all(|lp| lp.thrust.len() == th.len() && lp.tau_applied.len() == N);
+    // (The loops' `thrust` and `tau_applied` have the model's sizes: [`agree`].)
     if th.is_empty()
         || th.len() > MAX_THRUSTERS
         || nf > 6
         || nf != model.nfree_vehicle()
-        || !sized
         || !lanes.any()
     {
         return (wrench, Mask::default());
@@ -152,8 +148,9 @@ fn allocate<const N: usize, const J: usize>(
     (wrench, within)
 }
 
-/// Whether the loops' SMC gains equal the first one's, and `model` is in still water (the
-/// lanes' dynamics are written for it).
+/// Whether the loops' SMC gains equal the first one's, their thrust and torque arrays have
+/// `model`'s sizes (which [`allocate`] relies on), and `model` is in still
+/// water (the lanes' dynamics are written for it).
 pub(super) fn agree<const N: usize, const J: usize>(
     model: &Model,
     loops: &[Option<&mut Loop<N, J>>; LANES],
@@ -164,11 +161,16 @@ pub(super) fn agree<const N: usize, const J: usize>(
     };
     let a = &first.smc;
     let still = model.env.current.x == 0.0 && model.env.current.z == 0.0;
+    let sized =
+        |l: &Loop<N, J>| l.thrust.len() == model.thrusters.len() && l.tau_applied.len() == N;
     still
+        && sized(first)
         && present.all(|l| {
             let b = &l.smc;
+            // (Clones of one compiled loop have its settings and sizes.)
             l.template == first.template
-                || (a.lambda == b.lambda
+                || (sized(l)
+                    && a.lambda == b.lambda
                     && a.sqrt_rate == b.sqrt_rate
                     && a.layer_rate == b.layer_rate
                     && a.k2 == b.k2
@@ -528,5 +530,28 @@ mod tests {
         }
         assert_eq!(failed, 1);
         assert!(saturated[0] > 0 && saturated[1] > 0, "{saturated:?}");
+    }
+
+    /// The lanes run only for loops whose thrust arrays have the model's size: a model with
+    /// one more thruster than the loops were compiled for is refused (the scalar code then
+    /// runs), and the loops' own model is taken.
+    #[test]
+    fn the_lanes_refuse_a_model_with_another_thruster_count() {
+        let (_, nominal, mut ctl) = super::super::tests::paper_loop();
+        let lp = ctl
+            .as_any_mut()
+            .and_then(|a| a.downcast_mut::<super::super::Loop<6, 3>>())
+            .expect("a planar loop of 3 joints");
+        let mut list = nominal.thrusters.list.clone();
+        list.push(list[0].clone());
+        let mut other = nominal.clone();
+        other.thrusters = std::sync::Arc::new(
+            crate::model::thrusters::Thrusters::new(list, &nominal.free_vehicle)
+                .expect("thrusters"),
+        );
+        let mut loops: [Option<&mut super::super::Loop<6, 3>>; LANES] = Default::default();
+        loops[0] = Some(lp);
+        assert!(super::agree(&nominal, &loops));
+        assert!(!super::agree(&other, &loops));
     }
 }
