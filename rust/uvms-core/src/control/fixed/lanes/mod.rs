@@ -125,17 +125,20 @@ fn loops<'c, const N: usize, const J: usize>(
     ok: &[bool; LANES],
 ) -> Option<[Option<&'c mut Loop<N, J>>; LANES]> {
     let mut it = controllers.iter_mut().zip(ok.iter());
+    // No downcast after the first that fails: the group is then not of this size, which
+    // the callers' tries of the other sizes find out in one downcast each.
+    let mut all = true;
     let loops: [Option<&mut Loop<N, J>>; LANES] = std::array::from_fn(|_| {
         let (cl, &ok) = it.next().expect("a lane");
-        if ok {
-            cl.as_any_mut().and_then(|a| a.downcast_mut::<Loop<N, J>>())
+        if ok && all {
+            let lp = cl.as_any_mut().and_then(|a| a.downcast_mut::<Loop<N, J>>());
+            all = lp.is_some();
+            lp
         } else {
             None
         }
     });
-    let wanted = ok.iter().filter(|&&o| o).count();
-    let all = loops.iter().filter(|l| l.is_some()).count() == wanted;
-    (all && wanted > 0 && agree(nominal, &loops)).then_some(loops)
+    (all && ok.contains(&true) && agree(nominal, &loops)).then_some(loops)
 }
 
 /// Whether the loops share every setting the lanes take from the first one, and the
