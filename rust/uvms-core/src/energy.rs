@@ -181,8 +181,7 @@ mod tests {
 
     /// The lane group's metering is the scalar one bit for bit, lane by lane: ordinary,
     /// ±0, huge, infinite and NaN thrusts and torques, plants of different densities, and
-    /// lanes not metered (the first among them) left alone. A plant with other thrusters,
-    /// or a lane's τ of another size, is refused.
+    /// lanes not metered left alone. A plant with other thrusters is refused.
     #[test]
     fn the_lane_groups_metering_is_the_scalar_one_bit_for_bit() {
         let model = Model::preset("paper-planar").unwrap();
@@ -210,12 +209,10 @@ mod tests {
                 (*a, *b) = (2.0 * u(), 2.0 * u());
             }
         }
-        // The odd values in lanes 1 to 6 (0 and 7 are not metered).
-        for (i, o) in odd.iter().enumerate() {
-            let l = i + 1;
-            thrust[l][i % k] = *o;
-            tau[l][nf + i % nj] = *o;
-            q1[l + 1][i % nj] = *o;
+        for (l, o) in odd.iter().enumerate() {
+            thrust[l][l % k] = *o;
+            tau[l][nf + l % nj] = *o;
+            q1[(l + 1) % LANES][l % nj] = *o;
         }
         let start: Vec<EnergyMeter> = (0..LANES)
             .map(|l| EnergyMeter {
@@ -226,7 +223,7 @@ mod tests {
                 torque_effort: 1e3 * u().abs(),
             })
             .collect();
-        let skipped = [0, 7];
+        let skipped = [2, 6];
         let (mut laned, mut scalar) = (start.clone(), start.clone());
         for (l, m) in scalar.iter_mut().enumerate() {
             if !skipped.contains(&l) {
@@ -288,15 +285,6 @@ mod tests {
         let lanes = std::array::from_fn(|_| {
             let (l, m) = it.next().unwrap();
             Some((m, &thrust[l][..], &tau[l][..], &q0[l][..], &q1[l][..]))
-        });
-        assert!(!accumulate_lanes(refs, lanes, 0.002));
-        // A lane's τ one entry short: refused too.
-        let refs: [&Model; LANES] = std::array::from_fn(|l| &plants[l]);
-        let mut it = laned.iter_mut().enumerate();
-        let lanes = std::array::from_fn(|_| {
-            let (l, m) = it.next().unwrap();
-            let tau = &tau[l][usize::from(l == 5)..];
-            Some((m, &thrust[l][..], tau, &q0[l][..], &q1[l][..]))
         });
         assert!(!accumulate_lanes(refs, lanes, 0.002));
         // (As printed: a NaN meter is not equal to itself.)

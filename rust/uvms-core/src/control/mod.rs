@@ -95,9 +95,8 @@ pub trait Controller: Send + Sync + std::fmt::Debug {
     /// Meter one plant step of `h` s taken elsewhere with the output held: q̇ (njoints)
     /// at its start and end. With [`Self::end_period`] after the period's
     /// `physics_substeps` steps this is [`Self::advance`] with the plant stepped outside
-    /// (by lanes, [`crate::lanes`]): the same calls in the same order. What it meters is
-    /// [`Self::meter_parts`], with the plant's free DOFs; not to be overridden, as the
-    /// batch meters a lane group from those parts ([`crate::energy::accumulate_lanes`]).
+    /// (by lanes, [`crate::lanes`]): the same calls in the same order. (What it meters is
+    /// [`Self::meter_parts`]; [`crate::energy::accumulate_lanes`] meters a lane group so.)
     fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64) {
         let nf = plant.nfree_vehicle();
         let (energy, thrust, tau) = self.meter_parts();
