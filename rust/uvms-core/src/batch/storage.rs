@@ -395,26 +395,10 @@ fn controlled_group(
             });
             let _rare = crate::control::fixed::control_group(sh.nominal, lanes, &mut ok);
         }
-        // The residual actions added, on lanes where the models allow it.
-        let added = {
-            let mut it = items.iter_mut().zip(workers.iter()).zip(ok);
-            let lanes = std::array::from_fn(|_| {
-                let (((env, ..), lw), ok) = it.next().expect("a lane");
-                ok.then(|| {
-                    let cl = env.slots.controller.as_mut().expect("a controller");
-                    let (out_thrust, out_tau) = cl.actuators_mut();
-                    let model: &Model = env.model;
-                    (model, &lw.thrust[..], &lw.tau[..], out_thrust, out_tau)
-                })
-            });
-            add_residual_lanes(sh.cfg, lanes)
-        };
-        if !added {
-            for (l, ((env, ..), lw)) in items.iter_mut().zip(workers.iter_mut()).enumerate() {
-                if ok[l] {
-                    let cl = env.slots.controller.as_mut().expect("a controller");
-                    add_residual(sh.cfg, lw, env.model, cl.as_mut());
-                }
+        for (l, ((env, ..), lw)) in items.iter_mut().zip(workers.iter_mut()).enumerate() {
+            if ok[l] {
+                let cl = env.slots.controller.as_mut().expect("a controller");
+                add_residual(sh.cfg, lw, env.model, cl.as_mut());
             }
         }
         for _ in 0..n {
@@ -444,33 +428,14 @@ fn controlled_group(
                     1,
                 )
             };
-            for (ok, failed) in ok.iter_mut().zip(failed.0) {
-                *ok &= !failed;
-            }
-            // Each lane's step metered by its controller: on lanes where they allow it.
-            let metered = {
-                let mut it = items.iter_mut().zip(workers.iter()).zip(ok);
-                let parts = std::array::from_fn(|_| {
-                    let (((env, ..), lw), ok) = it.next().expect("a lane");
-                    let meter = ok.then(|| {
-                        let nf = lw.state.zeta.len() - lw.qdot0.len();
-                        let cl = env.slots.controller.as_mut().expect("a controller");
-                        let (e, thrust, tau) = cl.meter_parts();
-                        let q1 = &lw.state.zeta.as_slice()[nf..];
-                        (e, thrust, tau, lw.qdot0.as_slice(), q1)
-                    });
-                    (&*env.model, meter)
-                });
-                let (plants, lanes) = crate::lanes::unzip(parts);
-                crate::energy::accumulate_lanes(plants, lanes, h)
-            };
-            if !metered {
-                for (l, ((env, ..), lw)) in items.iter_mut().zip(workers.iter()).enumerate() {
-                    if ok[l] {
-                        let nf = lw.state.zeta.len() - lw.qdot0.len();
-                        let cl = env.slots.controller.as_mut().expect("a controller");
-                        cl.meter(env.model, &lw.qdot0, &lw.state.zeta.as_slice()[nf..], h);
-                    }
+            for (l, ((env, ..), lw)) in items.iter_mut().zip(workers.iter()).enumerate() {
+                if ok[l] {
+                    ok[l] = !failed.0[l];
+                }
+                if ok[l] {
+                    let nf = lw.state.zeta.len() - lw.qdot0.len();
+                    let cl = env.slots.controller.as_mut().expect("a controller");
+                    cl.meter(env.model, &lw.qdot0, &lw.state.zeta.as_slice()[nf..], h);
                 }
             }
         }

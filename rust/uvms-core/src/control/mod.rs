@@ -95,16 +95,8 @@ pub trait Controller: Send + Sync + std::fmt::Debug {
     /// Meter one plant step of `h` s taken elsewhere with the output held: q̇ (njoints)
     /// at its start and end. With [`Self::end_period`] after the period's
     /// `physics_substeps` steps this is [`Self::advance`] with the plant stepped outside
-    /// (by lanes, [`crate::lanes`]): the same calls in the same order. (What it meters is
-    /// [`Self::meter_parts`]; [`crate::energy::accumulate_lanes`] meters a lane group so.)
-    fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64) {
-        let nf = plant.nfree_vehicle();
-        let (energy, thrust, tau) = self.meter_parts();
-        energy.accumulate(plant, thrust, &tau[nf..], qdot0, qdot1, h);
-    }
-    /// The meter and the held output that [`Self::meter`] meters: (energy, thrusts (k, N),
-    /// applied τ (ndof; the last njoints are the joints' torques, N·m)).
-    fn meter_parts(&mut self) -> (&mut EnergyMeter, &[f64], &[f64]);
+    /// (by lanes, [`crate::lanes`]): the same calls in the same order.
+    fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64);
     /// The end of a control period whose plant steps are done and metered: the reference
     /// advanced by `control_dt` (the end of [`Self::advance`]).
     fn end_period(
@@ -193,12 +185,8 @@ impl Controller for ClosedLoop {
     fn loop_config(&self) -> LoopConfig {
         self.config
     }
-    fn meter_parts(&mut self) -> (&mut EnergyMeter, &[f64], &[f64]) {
-        (
-            &mut self.energy,
-            self.out.thrust.as_slice(),
-            self.out.tau_applied.as_slice(),
-        )
+    fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64) {
+        ClosedLoop::meter(self, plant, qdot0, qdot1, h)
     }
     fn end_period(
         &mut self,

@@ -14,7 +14,7 @@ use crate::dynamics::planar_lanes::LaneModel;
 use crate::energy::EnergyMeter;
 use crate::env::{self, ActionMode, Autoreset, TaskConfig};
 use crate::integrate::{Integrator, State, Stepper};
-use crate::lanes::{stepper::LaneStepper, F64s, LANES};
+use crate::lanes::{stepper::LaneStepper, LANES};
 use crate::model::{Model, Variation};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand_pcg::Pcg64Mcg;
@@ -558,100 +558,6 @@ pub(crate) fn add_residual(
     }
 }
 
-/// One lane's part in [`add_residual_lanes`]: its plant model, the residual thrusts and
-/// τ of its worker (k and ndof, from [`controlled_begin`]), and its controller's thrusts and
-/// applied τ (k and ndof, changed in place).
-pub(crate) type LaneResidual<'a> = (
-    &'a Model,
-    &'a [f64],
-    &'a [f64],
-    &'a mut [f64],
-    &'a mut [f64],
-);
-
-/// [`add_residual`] of a lane group at once (`None`: a lane not to run), bit for bit the
-/// scalar one lane by lane. Returns false, changing nothing, unless every lane's model
-/// shares the first one's thrusters and joints (the `Arc`s, as the clones of one model
-/// do) and the arrays have its sizes: the caller then adds them lane by lane.
-pub(crate) fn add_residual_lanes(
-    cfg: &TaskConfig,
-    lanes: [Option<LaneResidual<'_>>; LANES],
-) -> bool {
-    if cfg.action_mode != ActionMode::Residual {
-        return true;
-    }
-    let Some(first) = lanes.iter().flatten().next() else {
-        return true;
-    };
-    let model = first.0;
-    let (th, nf, k) = (
-        &model.thrusters,
-        model.nfree_vehicle(),
-        model.thrusters.len(),
-    );
-    let n = nf + model.joints.len();
-    let alike = lanes
-        .iter()
-        .flatten()
-        .all(|(m, thrust, tau, out_thrust, out_tau)| {
-            std::sync::Arc::ptr_eq(&m.thrusters, th)
-                && std::sync::Arc::ptr_eq(&m.joints, &model.joints)
-                && m.nfree_vehicle() == nf
-                && thrust.len() == k
-                && out_thrust.len() == k
-                && tau.len() == n
-                && out_tau.len() == n
-        });
-    if !alike {
-        return false;
-    }
-    let mut lanes = lanes;
-    let scale = cfg.residual_scale;
-    let entry = |lanes: &[Option<LaneResidual<'_>>; LANES], part: usize, i: usize| {
-        F64s::from_fn(|l| {
-            lanes[l]
-                .as_ref()
-                .map_or(0.0, |(_, thrust, tau, out_thrust, out_tau)| match part {
-                    0 => thrust[i],
-                    1 => tau[i],
-                    2 => out_thrust[i],
-                    _ => out_tau[i],
-                })
-        })
-    };
-    let mut wrench = [F64s::splat(-0.0); 6];
-    for (j, t) in th.list.iter().enumerate() {
-        let f = (entry(&lanes, 2, j) + F64s::splat(scale) * entry(&lanes, 0, j))
-            .clamp(t.min_thrust, t.max_thrust);
-        for (i, w) in wrench.iter_mut().take(nf).enumerate() {
-            *w += F64s::splat(th.config_free[(i, j)]) * f;
-        }
-        for (l, lane) in lanes.iter_mut().enumerate() {
-            if let Some((.., out_thrust, _)) = lane {
-                out_thrust[j] = f.0[l];
-            }
-        }
-    }
-    for (i, jt) in model.joints.iter().enumerate() {
-        let c = nf + i;
-        let m = (entry(&lanes, 3, c) + F64s::splat(scale) * entry(&lanes, 1, c))
-            .clamp(-jt.max_torque, jt.max_torque);
-        for (l, lane) in lanes.iter_mut().enumerate() {
-            if let Some((.., out_tau)) = lane {
-                out_tau[c] = m.0[l];
-            }
-        }
-    }
-    for (l, lane) in lanes.iter_mut().enumerate() {
-        if let Some((.., out_tau)) = lane {
-            for (o, w) in out_tau.iter_mut().zip(&wrench).take(nf) {
-                *o = w.0[l];
-            }
-        }
-    }
-    true
-}
-
 /// The end of a controlled step: the last thrusts into `thrust_out`, and the actuator
 /// energy since `e0` (the meter at the start).
 pub(crate) fn controlled_end(
@@ -856,99 +762,5 @@ pub(crate) fn controller_action(
     let k = model.thrusters.len();
     for (i, j) in model.joints.iter().enumerate() {
         row[k + i] = (tau_applied[nf + i] / j.max_torque).clamp(-1.0, 1.0) as f32;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The lane group's residual is the scalar one bit for bit, lane by lane: residuals
-    /// within and beyond the limits, ±0 and NaN, lanes not run left alone. A model with
-    /// other thrusters is refused, changing nothing.
-    #[test]
-    fn the_lane_groups_residual_is_the_scalar_one_bit_for_bit() {
-        let (model, _, ctl) = crate::control::fixed::paper_loop();
-        let cfg = TaskConfig {
-            action_mode: ActionMode::Residual,
-            ..TaskConfig::default()
-        };
-        let mut rng = 5u64;
-        let mut u = || crate::control::fixed::uniform(&mut rng);
-        let odd = [0.0, -0.0, 1e6, f64::NAN, -1e6, f64::INFINITY, 1e-310, 3.0];
-        let (mut workers, mut laned) = (Vec::new(), Vec::new());
-        for (l, o) in odd.iter().enumerate() {
-            let mut w = Worker::new(&model);
-            let mut c = ctl.boxed_clone();
-            for x in w.thrust.iter_mut().chain(w.tau.iter_mut()) {
-                *x = 2.0 * u();
-            }
-            let (out_thrust, out_tau) = c.actuators_mut();
-            for x in out_thrust.iter_mut().chain(out_tau.iter_mut()) {
-                *x = 200.0 * u();
-            }
-            w.thrust[l % 4] = *o;
-            w.tau[3 + l % 3] = *o;
-            workers.push(w);
-            laned.push(c);
-        }
-        let mut scalar: Vec<_> = laned.iter().map(|c| c.boxed_clone()).collect();
-        let skipped = [2, 6];
-        for (l, (w, c)) in workers.iter_mut().zip(scalar.iter_mut()).enumerate() {
-            if !skipped.contains(&l) {
-                add_residual(&cfg, w, &model, c.as_mut());
-            }
-        }
-        let run = |laned: &mut Vec<Box<dyn Controller>>, models: [&Model; LANES]| {
-            let mut it = laned.iter_mut().zip(&workers).zip(models).enumerate();
-            let lanes = std::array::from_fn(|_| {
-                let (l, ((c, w), m)) = it.next().unwrap();
-                let (out_thrust, out_tau) = c.actuators_mut();
-                let lane = (m, &w.thrust[..], &w.tau[..], out_thrust, out_tau);
-                (!skipped.contains(&l)).then_some(lane)
-            });
-            add_residual_lanes(&cfg, lanes)
-        };
-        let before: Vec<_> = laned
-            .iter()
-            .map(|c| format!("{:?}", c.actuators()))
-            .collect();
-        // Another model's thrusters (an equal copy, not the shared one): refused, untouched.
-        let mut other = model.clone();
-        other.thrusters = std::sync::Arc::new((*other.thrusters).clone());
-        let mut models = [&model; LANES];
-        models[4] = &other;
-        assert!(!run(&mut laned, models));
-        let after: Vec<_> = laned
-            .iter()
-            .map(|c| format!("{:?}", c.actuators()))
-            .collect();
-        assert_eq!(before, after);
-        assert!(run(&mut laned, [&model; LANES]));
-        let bits = |c: &dyn Controller| -> Vec<u64> {
-            let (t, tau) = c.actuators();
-            t.iter()
-                .chain(tau)
-                .map(|x| if x.is_nan() { 1 } else { x.to_bits() })
-                .collect()
-        };
-        let (mut limited, mut nan) = (0, 0);
-        for (l, (a, b)) in laned.iter().zip(&scalar).enumerate() {
-            assert_eq!(bits(a.as_ref()), bits(b.as_ref()), "lane {l}");
-            let (t, _) = a.actuators();
-            limited += t
-                .iter()
-                .zip(&model.thrusters.list)
-                .filter(|(f, th)| **f == th.max_thrust || **f == th.min_thrust)
-                .count();
-            nan += a.actuators().1.iter().filter(|x| x.is_nan()).count();
-            if skipped.contains(&l) {
-                assert_eq!(format!("{:?}", a.actuators()), before[l]);
-            }
-        }
-        assert!(
-            limited > 0 && nan > 0,
-            "some thrusts at a limit ({limited}), some NaN ({nan})"
-        );
     }
 }

@@ -17,8 +17,6 @@
 //! skipped. None of this changes a result: each is the same function of the same inputs.
 
 mod lanes;
-#[cfg(test)]
-pub(crate) use lanes::tests::{paper_loop, uniform};
 pub mod planar;
 pub mod spatial;
 
@@ -912,8 +910,15 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         self.config
     }
 
-    fn meter_parts(&mut self) -> (&mut EnergyMeter, &[f64], &[f64]) {
-        (&mut self.energy, &self.thrust, &self.tau_applied)
+    fn meter(&mut self, plant: &Model, qdot0: &[f64], qdot1: &[f64], h: f64) {
+        self.energy.accumulate(
+            plant,
+            &self.thrust,
+            &self.tau_applied[NF..],
+            qdot0,
+            qdot1,
+            h,
+        );
     }
 
     fn end_period(

@@ -442,7 +442,7 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
 }
 
 #[cfg(test)]
-pub(super) mod tests {
+mod tests {
     use super::*;
     use crate::control::builder::Method;
     use crate::control::trajectory::TimeScaling;
@@ -453,7 +453,7 @@ pub(super) mod tests {
     use nalgebra::{UnitQuaternion, Vector3};
 
     /// Uniform in [−1, 1) from an LCG step of `s`.
-    pub(crate) fn uniform(s: &mut u64) -> f64 {
+    pub(super) fn uniform(s: &mut u64) -> f64 {
         *s = s
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
@@ -605,7 +605,7 @@ pub(super) mod tests {
     }
 
     /// `paper-planar`, its nominal model (no payload) and its compiled residual-mode loop.
-    pub(crate) fn paper_loop() -> (Model, Model, Box<dyn Controller>) {
+    pub(super) fn paper_loop() -> (Model, Model, Box<dyn Controller>) {
         let model = Model::preset("paper-planar").unwrap();
         let nominal = model.with_payload(0.0, 0.0).unwrap();
         let cfg = TaskConfig {
