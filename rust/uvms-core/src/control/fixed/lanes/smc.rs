@@ -149,8 +149,8 @@ fn allocate<const N: usize, const J: usize>(
 }
 
 /// Whether the loops' SMC gains equal the first one's, their thrust and torque arrays have
-/// `model`'s sizes (which [`allocate`] relies on), and `model` is in still
-/// water (the lanes' dynamics are written for it).
+/// `model`'s sizes (which [`allocate`] relies on), and `model` is in still water (the
+/// lanes' dynamics are written for it).
 pub(super) fn agree<const N: usize, const J: usize>(
     model: &Model,
     loops: &[Option<&mut Loop<N, J>>; LANES],
@@ -534,14 +534,12 @@ mod tests {
 
     /// The lanes run only for loops whose thrust arrays have the model's size: a model with
     /// one more thruster than the loops were compiled for is refused (the scalar code then
-    /// runs), and the loops' own model is taken.
+    /// runs), and the loops' own model is taken. So is a group with a loop of another
+    /// compilation (another template, equal gains) for that five-thruster model.
     #[test]
     fn the_lanes_refuse_a_model_with_another_thruster_count() {
+        type L = super::super::Loop<6, 3>;
         let (_, nominal, mut ctl) = super::super::tests::paper_loop();
-        let lp = ctl
-            .as_any_mut()
-            .and_then(|a| a.downcast_mut::<super::super::Loop<6, 3>>())
-            .expect("a planar loop of 3 joints");
         let mut list = nominal.thrusters.list.clone();
         list.push(list[0].clone());
         let mut other = nominal.clone();
@@ -549,9 +547,25 @@ mod tests {
             crate::model::thrusters::Thrusters::new(list, &nominal.free_vehicle)
                 .expect("thrusters"),
         );
-        let mut loops: [Option<&mut super::super::Loop<6, 3>>; LANES] = Default::default();
+        let cfg = crate::env::TaskConfig {
+            action_mode: crate::env::ActionMode::Residual,
+            ..crate::env::TaskConfig::default()
+        };
+        let general = crate::env::controller::general(&other, &cfg).unwrap();
+        let mut ctl5 = super::super::super::compile(general, &other);
+        let lp = ctl
+            .as_any_mut()
+            .and_then(|a| a.downcast_mut::<L>())
+            .expect("a loop");
+        let lp5 = ctl5
+            .as_any_mut()
+            .and_then(|a| a.downcast_mut::<L>())
+            .expect("a loop");
+        let mut loops: [Option<&mut L>; LANES] = Default::default();
         loops[0] = Some(lp);
         assert!(super::agree(&nominal, &loops));
         assert!(!super::agree(&other, &loops));
+        loops[1] = Some(lp5);
+        assert!(!super::agree(&nominal, &loops));
     }
 }
