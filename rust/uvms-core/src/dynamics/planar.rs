@@ -293,7 +293,7 @@ pub fn sync_from_spatial(data: &mut Data) {
 /// Requires [`model_is_planar`].
 pub fn update(model: &Model, data: &mut Data, pos: &Vector3<f64>, rot: &Matrix3<f64>, q: &[f64]) {
     update_with::<true>(model, data, pos, rot, |k| {
-        (model.joints[k].axis.y * q[k]).sin_cos()
+        crate::trig::sin_cos(model.joints[k].axis.y * q[k])
     });
 }
 

@@ -373,12 +373,7 @@ pub fn update(model: &LaneModel, data: &mut LaneData, vehicle: &LaneVehicle, q: 
         pz: vehicle.pz,
     };
     for (k, j) in model.joints.iter().enumerate() {
-        let arg = j.axis * q[k];
-        let mut s = ZERO;
-        let mut c = ZERO;
-        for l in 0..LANES {
-            (s.0[l], c.0[l]) = arg.0[l].sin_cos();
-        }
+        let (s, c) = crate::trig::sin_cos_lanes(j.axis * q[k]);
         let local = LPose::joint(j.offset, &j.origin, s, c);
         p[k + 1].world = p[k].world.compose(&local);
         p[k + 1].local = local;
