@@ -61,6 +61,19 @@ pub fn build<T: Copy + Default, const K: usize>(mut f: impl FnMut(usize) -> T) -
     out
 }
 
+/// Whether `f(l)` holds for any lane l, as one fold over the lanes (a comparison, a mask
+/// move and a test in vector code), not a `Mask` built lane by lane and then searched.
+/// For the rare-path tests whose lanes are only visited when one of them holds: the
+/// visit calls `f` again per lane.
+#[inline(always)]
+pub fn any_lane(mut f: impl FnMut(usize) -> bool) -> bool {
+    let mut any = false;
+    for l in 0..LANES {
+        any |= f(l);
+    }
+    any
+}
+
 /// The pairs `pairs` as two arrays (of the first and of the second items), in order.
 pub fn unzip<A, B, const K: usize>(pairs: [(A, B); K]) -> ([A; K], [B; K]) {
     let mut second: [Option<B>; K] = std::array::from_fn(|_| None);

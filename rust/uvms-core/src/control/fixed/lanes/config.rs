@@ -10,7 +10,7 @@
 
 use super::super::Cfg;
 use super::ZERO;
-use crate::lanes::{build, F64s, Mask, LANES};
+use crate::lanes::{any_lane, build, F64s, Mask, LANES};
 use nalgebra::{Quaternion, SVector, UnitQuaternion, Vector3, Vector4};
 
 /// A reference configuration ([`Cfg`]) lane by lane: vehicle origin (earth frame, m),
@@ -219,31 +219,94 @@ fn rotate(q: &[F64s; 4], v: &[F64s; 3]) -> [F64s; 3] {
 #[inline(always)]
 pub(super) fn roll_pitch(r20: F64s, r21: F64s, r22: F64s) -> (F64s, F64s, F64s) {
     let mut roll = ZERO;
-    let mut sign = F64s::splat(1.0);
+    let mut sign = ZERO;
+    // atan2(a, b) for a = ±0 (a pure pitch) by selects, in vector code; the other lanes
+    // (rare: a roll) by libm after the loop.
     for l in 0..LANES {
         let (a, b) = (r21.0[l], r22.0[l]);
-        roll.0[l] = if a == 0.0 && !b.is_nan() {
-            if b > 0.0 || (b == 0.0 && b.is_sign_positive()) {
-                a
-            } else {
-                std::f64::consts::PI.copysign(a)
-            }
+        let ahead = (b > 0.0) | ((b == 0.0) & b.is_sign_positive());
+        roll.0[l] = if ahead {
+            a
         } else {
-            a.atan2(b)
+            std::f64::consts::PI.copysign(a)
         };
-        if b < 0.0 {
-            sign.0[l] = -1.0;
+        sign.0[l] = if b < 0.0 { -1.0 } else { 1.0 };
+    }
+    let general = |l: usize| !((r21.0[l] == 0.0) & !r22.0[l].is_nan());
+    if any_lane(general) {
+        for l in 0..LANES {
+            if general(l) {
+                roll.0[l] = r21.0[l].atan2(r22.0[l]);
+            }
         }
     }
     let x = F64s::from_fn(|l| r20.0[l].clamp(-1.0, 1.0));
-    let far = Mask(build(|l| !(x.0[l].abs() <= 0.0625)));
+    let far = |l: usize| !(x.0[l].abs() <= 0.0625);
     let mut asin = crate::trig::asin_series(x);
-    if far.any() {
+    if any_lane(far) {
         for l in 0..LANES {
-            if far.0[l] {
+            if far(l) {
                 asin.0[l] = x.0[l].asin();
             }
         }
     }
     (roll, -asin, sign)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::roll_pitch;
+    use crate::control::fixed::planar::attitude;
+    use crate::lanes::{F64s, LANES};
+    use nalgebra::Matrix3;
+
+    #[test]
+    fn roll_pitch_on_lanes_is_the_scalar_attitude_bit_for_bit() {
+        // (R₂₀, R₂₁, R₂₂) per lane: pure pitch on both sides of ±90° and at it, signed
+        // zeros, a roll (R₂₁ ≠ 0: libm's atan2 after the loop), NaN and out-of-range
+        // entries; groups where no lane and where every lane takes the libm path.
+        let (s, c) = 0.7f64.sin_cos();
+        let entries = [
+            (-s, 0.0, c),
+            (s, -0.0, c),
+            (-s, 0.0, -c),
+            (s, -0.0, -c),
+            (-1.0, 0.0, 0.0),
+            (1.0, -0.0, -0.0),
+            (0.0, 0.0, 1.0),
+            (-0.0, -0.0, -1.0),
+            (-s, 0.3, c * 0.9),
+            (0.2, -0.4, -0.8),
+            (f64::NAN, 0.0, c),
+            (-s, 0.0, f64::NAN),
+            (1.5, f64::NAN, -c),
+            (-2.0, 0.0, 1e-300),
+        ];
+        let groups = [
+            [0, 1, 2, 3, 4, 5, 6, 7],
+            [8, 1, 9, 3, 10, 11, 12, 13],
+            [8, 9, 12, 8, 9, 12, 8, 9],
+            [13, 0, 5, 2, 11, 6, 1, 10],
+        ];
+        for group in groups {
+            let lane = |k: usize| entries[group[k]];
+            let (roll, pitch, c_roll) = roll_pitch(
+                F64s::from_fn(|l| lane(l).0),
+                F64s::from_fn(|l| lane(l).1),
+                F64s::from_fn(|l| lane(l).2),
+            );
+            for l in 0..LANES {
+                let (r20, r21, r22) = lane(l);
+                let rot = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, r20, r21, r22);
+                let (roll0, pitch0, e) = attitude(&rot);
+                let bits = |x: f64| x.to_bits();
+                assert_eq!(
+                    (bits(roll.0[l]), bits(pitch.0[l]), bits(c_roll.0[l])),
+                    (bits(roll0), bits(pitch0), bits(e[(1, 1)])),
+                    "lane {l}: {:?}",
+                    lane(l)
+                );
+            }
+        }
+    }
 }

@@ -6,7 +6,7 @@ use super::super::planar::Planar;
 use super::super::Resolver;
 use super::ZERO;
 use crate::dynamics::planar_lanes::LPose;
-use crate::lanes::{build, F64s, Mask, LANES};
+use crate::lanes::{any_lane, build, F64s, Mask, LANES};
 use crate::model::Model;
 use crate::trig::{atan_series, sin_cos_series, TrigCache};
 
@@ -56,10 +56,10 @@ impl<const K: usize> LaneTrig<K> {
         let (sa, ca) = (self.sin[k], self.cos[k]);
         let mut s = sa * cd + ca * sd;
         let mut c = ca * cd - sa * sd;
-        let far = Mask(build(|l| active.0[l] & !(d.0[l].abs() <= 0.0625)));
-        if far.any() {
+        let far = |l: usize| active.0[l] & !(d.0[l].abs() <= 0.0625);
+        if any_lane(far) {
             for l in 0..LANES {
-                if far.0[l] {
+                if far(l) {
                     let (sl, cl) = x.0[l].sin_cos();
                     (s.0[l], c.0[l]) = (sl, cl);
                     (self.angle[k].0[l], self.sin[k].0[l], self.cos[k].0[l]) = (x.0[l], sl, cl);
@@ -74,13 +74,13 @@ impl<const K: usize> LaneTrig<K> {
 #[inline(always)]
 pub(super) fn angle(c: F64s, s: F64s) -> F64s {
     let mut out = atan_series(s / c);
-    let far = Mask(build(|l| {
+    let far = |l: usize| {
         let (c, s) = (c.0[l], s.0[l]);
         !((c > 0.0) & (s.abs() <= 0.0625 * c))
-    }));
-    if far.any() {
+    };
+    if any_lane(far) {
         for l in 0..LANES {
-            if far.0[l] {
+            if far(l) {
                 out.0[l] = s.0[l].atan2(c.0[l]);
             }
         }

@@ -162,16 +162,12 @@ impl LTarget {
         let tau = (t - lines.start_time) / lines.duration;
         let prev = (self.t - lines.start_time) / lines.duration;
         // `rest_side` of t and of the last time: before (or a hold), after, or moving.
+        // (0 for a NaN time or moving, 1 before or holding, 2 after: by bit operations, so
+        // that the lanes' loop has no branch.)
         let side = |t: F64s, tau: F64s, l: usize| -> u8 {
-            if t.0[l].is_nan() {
-                0
-            } else if lines.hold.0[l] || tau.0[l] <= 0.0 {
-                1
-            } else if tau.0[l] >= 1.0 {
-                2
-            } else {
-                0
-            }
+            let before = lines.hold.0[l] | (tau.0[l] <= 0.0);
+            let after = !before & (tau.0[l] >= 1.0);
+            u8::from(!t.0[l].is_nan()) * (u8::from(before) | (u8::from(after) << 1))
         };
         let need = Mask(build(|l| {
             let s = side(t, tau, l);
