@@ -3,7 +3,7 @@
 //! cache of sin/cos for the controller's angles, which move little between calls; and
 //! small-angle series of atan2 and asin (each falls back to libm outside its range).
 
-use crate::lanes::{Arith, F64s, LANES};
+use crate::lanes::{any_lane, Arith, F64s, LANES};
 
 /// sin and cos of `K` angles, each near the value last computed in full: by the angle
 /// addition formulas with a Taylor series for the small difference d (|d| ≤ 1/16, series
@@ -86,13 +86,28 @@ const REDUCED_MAX: f64 = 65536.0;
 /// size and quadrant, so it cannot run on lanes.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if x.abs() <= REDUCED_MAX {
-        let (t, r) = reduce(x);
-        let (s, c) = kernels(r);
-        quadrant(t, r, s, c)
-    } else {
+    if beyond_reduction(x) {
         x.sin_cos()
+    } else {
+        reduced_sin_cos(x)
     }
+}
+
+/// [`sin_cos`]'s reduced path, for any x (valid for |x| ≤ `REDUCED_MAX`): the reduction,
+/// the kernels and the quadrant, without a branch.
+#[inline(always)]
+fn reduced_sin_cos(x: f64) -> (f64, f64) {
+    let (t, r) = reduce(x);
+    let (s, c) = kernels(r);
+    quadrant(t, r, s, c)
+}
+
+/// Whether [`sin_cos`] takes libm for x: `!(|x| <= max)`, so that a NaN does.
+#[inline(always)]
+fn beyond_reduction(x: f64) -> bool {
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    let out = !(x.abs() <= REDUCED_MAX);
+    out
 }
 
 /// [`sin_cos`] of each lane.
@@ -100,22 +115,14 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 pub(crate) fn sin_cos_lanes(x: F64s) -> (F64s, F64s) {
     // One loop over the lanes of the whole scalar chain, which the compiler vectorizes
     // as one body in registers (as `F64s` operations, one array per step, it cost about
-    // 400 instructions per call instead of about 100 on AVX2).
+    // 415 instructions per eight-lane call instead of about 115 on AVX2).
     let (mut s, mut c) = (F64s::splat(0.0), F64s::splat(1.0));
-    let mut far = false;
     for l in 0..LANES {
-        let (t, r) = reduce(x.0[l]);
-        let (sr, cr) = kernels(r);
-        (s.0[l], c.0[l]) = quadrant(t, r, sr, cr);
-        // (`!(|x| <= max)`: a NaN takes libm, as in the scalar code.)
-        #[allow(clippy::neg_cmp_op_on_partial_ord)]
-        let out = !(x.0[l].abs() <= REDUCED_MAX);
-        far |= out;
+        (s.0[l], c.0[l]) = reduced_sin_cos(x.0[l]);
     }
-    if far {
+    if any_lane(|l| beyond_reduction(x.0[l])) {
         for l in 0..LANES {
-            #[allow(clippy::neg_cmp_op_on_partial_ord)]
-            if !(x.0[l].abs() <= REDUCED_MAX) {
+            if beyond_reduction(x.0[l]) {
                 (s.0[l], c.0[l]) = x.0[l].sin_cos();
             }
         }
