@@ -36,7 +36,7 @@ use crate::model::Model;
 use crate::state::State as PlantState;
 use config::LCfg;
 use nalgebra::SVector;
-use resolve::{Core, Inputs, LaneTrig};
+use resolve::{Core, Inputs, Jacobians, LaneTrig};
 use target::{LLines, LTarget};
 
 type Loop<const N: usize, const J: usize> = FixedLoop<Planar, N, 3, 3, J>;
@@ -205,13 +205,16 @@ fn advance<const N: usize, const J: usize>(
     lines: &[&TipTrajectory; LANES],
 ) -> ([bool; LANES], Mask) {
     let (first, run) = present(loops);
-    let (dt, s, out) = {
+    // (`s` is not moved out of the block that builds it: the move was a `memcpy` of the
+    // whole state per period.)
+    let mut s;
+    let (dt, out) = {
         let src = sources(loops, first);
         let line_of: [&TipTrajectory; LANES] =
             std::array::from_fn(|l| if run.0[l] { lines[l] } else { lines[first] });
         let lp = src[first];
         let dt = lp.config.control_dt;
-        let mut s = State {
+        s = State {
             x: LCfg::gather(&src.map(|l| &l.x)),
             t: F64s::from_fn(|l| src[l].t),
             t0: F64s::from_fn(|l| src[l].t0),
@@ -239,7 +242,7 @@ fn advance<const N: usize, const J: usize>(
             lines: &LLines::gather(&line_of),
             s: &mut s,
         });
-        (dt, s, out)
+        (dt, out)
     };
     let mut done = [false; LANES];
     for (l, lp) in loops.iter_mut().enumerate() {
@@ -330,13 +333,15 @@ struct Resolve<'p, 'a, const N: usize, const J: usize> {
     at: &'p LCfg<J>,
     t: F64s,
     active: Mask,
+    jacobians: Jacobians<'p, N>,
 }
 
 impl<const N: usize, const J: usize> pulp::WithSimd for Resolve<'_, '_, N, J> {
     type Output = Resolution<N>;
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) -> Resolution<N> {
-        self.period.resolve(self.at, self.t, self.active)
+        self.period
+            .resolve(self.at, self.t, self.active, self.jacobians)
     }
 }
 
@@ -344,6 +349,7 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
     /// The RK4 steps along ζ_d, then `FixedLoop::finish`.
     #[inline(always)]
     fn advance<S: pulp::Simd>(mut self, simd: S) -> Results<N> {
+        let (mut tool, mut centre) = ([[ZERO; 3]; N], [[ZERO; 3]; N]);
         macro_rules! resolve {
             ($at:expr, $t:expr, $active:expr) => {
                 simd.vectorize(Resolve {
@@ -351,6 +357,10 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
                     at: $at,
                     t: $t,
                     active: $active,
+                    jacobians: Jacobians {
+                        tool: &mut tool,
+                        centre: &mut centre,
+                    },
                 })
             };
         }
@@ -399,7 +409,13 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
     /// `FixedLoop::resolve` in the `active` lanes at configurations `at` and times `t`:
     /// ζ and the index terms (the other lanes' values are not read).
     #[inline(always)]
-    fn resolve(&mut self, at: &LCfg<J>, t: F64s, active: Mask) -> Resolution<N> {
+    fn resolve(
+        &mut self,
+        at: &LCfg<J>,
+        t: F64s,
+        active: Mask,
+        jacobians: Jacobians<'_, N>,
+    ) -> Resolution<N> {
         let s = &mut *self.s;
         let r = self.core.r;
         s.target.sample(self.lines, t, active);
@@ -428,7 +444,7 @@ impl<const N: usize, const J: usize> Period<'_, N, J> {
             gamma: &s.gamma,
             g_att,
         };
-        let out = self.core.run(&inp, &mut s.trig, active);
+        let out = self.core.run(&inp, &mut s.trig, active, jacobians);
         s.rare = Mask(build(|l| {
             s.rare.0[l] | (active.0[l] & (out.rare.0[l] | !s.target.about_y.0[l]))
         }));

@@ -115,6 +115,16 @@ pub(super) struct Outputs<const N: usize> {
     pub rare: Mask,
 }
 
+/// A resolution's tool Jacobian (rows x, z, ω_y) and centre Jacobian (rows x, y, z), by
+/// column: scratch that a period's resolutions share. Every resolution writes every column
+/// but the centre Jacobian's first two, which stay zero. (Zeroed per resolution, the two
+/// arrays cost two `memset` calls each time; as one array of both, the zeroing per period
+/// is one `memset` above glibc's `rep stosb` threshold, which valgrind counts per byte.)
+pub(super) struct Jacobians<'j, const N: usize> {
+    pub tool: &'j mut [[F64s; 3]; N],
+    pub centre: &'j mut [[F64s; 3]; N],
+}
+
 /// A resolution's model and settings, shared by the lanes.
 pub(super) struct Core<'a, const N: usize, const J: usize> {
     pub model: &'a Model,
@@ -128,7 +138,13 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
     // (Negated comparisons where the scalar code has them: NaN takes the same side.)
     #[allow(clippy::neg_cmp_op_on_partial_ord)]
     #[inline(always)]
-    pub fn run(&self, inp: &Inputs<'_, N, J>, trig: &mut LaneTrig<J>, active: Mask) -> Outputs<N> {
+    pub fn run(
+        &self,
+        inp: &Inputs<'_, N, J>,
+        trig: &mut LaneTrig<J>,
+        active: Mask,
+        jacobians: Jacobians<'_, N>,
+    ) -> Outputs<N> {
         let (model, p, r) = (self.model, self.backend, self.r);
         let nb = J + 1;
         // Body poses, streamed: each body's origin and its share of r_CG − r_CB.
@@ -174,8 +190,10 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
         let d = [dx, F64s::splat(p.d_y), dz];
         // Tool Jacobian rows x, z, ω_y and centre Jacobian rows x, y, z, by column.
         let (rx, rz) = (tip.px - base.px, tip.pz - base.pz);
-        let mut jac = [[ZERO; 3]; N];
-        let mut jd = [[ZERO; 3]; N];
+        let Jacobians {
+            tool: jac,
+            centre: jd,
+        } = jacobians;
         jac[0] = [base.r00, base.r20, ZERO];
         jac[1] = [base.r02, base.r22, ZERO];
         jac[2] = [rz, -rx, F64s::splat(1.0)];
@@ -225,7 +243,7 @@ impl<const N: usize, const J: usize> Core<'_, N, J> {
         if r.index_active {
             let wd: [F64s; 3] = build(|i| r.w1[i] * d[i]);
             j1 = 0.5 * (d[0] * wd[0] + d[1] * wd[1] + d[2] * wd[2]);
-            for (g, col) in g.iter_mut().zip(&jd) {
+            for (g, col) in g.iter_mut().zip(jd.iter()) {
                 *g = col[0] * wd[0] + col[1] * wd[1] + col[2] * wd[2];
             }
             let width = 1.0 - r.buffer_start;

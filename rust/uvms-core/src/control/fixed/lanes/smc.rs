@@ -38,11 +38,13 @@ pub(super) fn control<const N: usize, const J: usize>(
     states: &[&State; LANES],
 ) -> ([bool; LANES], Mask) {
     let (first, run) = super::present(loops);
-    let (trig, (tau, rare)) = {
+    // (`trig` is not moved out of the block: the move was a `memcpy` per period.)
+    let mut trig;
+    let (tau, rare) = {
         let src = super::sources(loops, first);
         let st: [&State; LANES] =
             std::array::from_fn(|l| if run.0[l] { states[l] } else { states[first] });
-        let mut trig = LaneTrig::gather(src.map(|l| Some(&l.backend.trig)));
+        trig = LaneTrig::gather(src.map(|l| Some(&l.backend.trig)));
         let plant = LCfg {
             pos: build(|i| F64s::from_fn(|l| st[l].position[i])),
             att: build(|i| F64s::from_fn(|l| st[l].attitude.coords[i])),
@@ -52,7 +54,7 @@ pub(super) fn control<const N: usize, const J: usize>(
         let x = LCfg::gather(&src.map(|l| &l.x));
         let zeta_d = build(|c| F64s::from_fn(|l| src[l].zeta_d[c]));
         let zeta_d_dot = build(|c| F64s::from_fn(|l| src[l].zeta_d_dot[c]));
-        let out = crate::lanes::dispatch(Law {
+        crate::lanes::dispatch(Law {
             model,
             smc: &src[first].smc,
             plant: &plant,
@@ -62,8 +64,7 @@ pub(super) fn control<const N: usize, const J: usize>(
             zeta_d_dot: &zeta_d_dot,
             trig: &mut trig,
             run,
-        });
-        (trig, out)
+        })
     };
     let common = Mask(build(|l| run.0[l] & !rare.0[l]));
     let (wrench, within) = allocate(model, &tau, loops, common);
@@ -377,12 +378,12 @@ impl<const N: usize, const J: usize> Law<'_, N, J> {
         );
         // K1's blocks: the Schur complements S_A = A − B C⁻¹ Bᵀ and S_C = C − Bᵀ A⁻¹ B of
         // M̂ = [A B; Bᵀ C], and the diagonal of M̂⁻¹ from their inverses.
-        let (a, b, cc) = (dy.a, dy.b, dy.c);
+        let (a, b, cc) = (&dy.a, &dy.b, &dy.c);
         let bt: [[F64s; 3]; J] = build_rows(|j| [b[0][j], b[1][j], b[2][j]]);
-        let (a_inv, fa) = spd_inverse(&a);
-        let (c_inv, fc) = spd_inverse(&cc);
-        let s_a = difference(&a, &product(&product(&b, &c_inv), &bt));
-        let s_c = difference(&cc, &product(&product(&bt, &a_inv), &b));
+        let (a_inv, fa) = spd_inverse(a);
+        let (c_inv, fc) = spd_inverse(cc);
+        let s_a = difference(a, &product(&product(b, &c_inv), &bt));
+        let s_c = difference(cc, &product(&product(&bt, &a_inv), b));
         let (s_a_inv, fsa) = spd_inverse(&s_a);
         let (s_c_inv, fsc) = spd_inverse(&s_c);
         rare = rare | fa | fc | fsa | fsc;
