@@ -188,10 +188,17 @@ impl F64s {
         Mask(build(|l| self.0[l] != o.0[l]))
     }
 
-    /// `a` where `m` is set, else `b`, lane by lane.
+    /// `a` where `m` is set, else `b`, lane by lane (the chosen value's bits, NaN payloads
+    /// and signed zeros included).
+    // (By bit operations on a mask of all ones or zeros: the compiler vectorises them;
+    // written as `if m { a } else { b }` per lane, it chose between the lanes' addresses
+    // with a scalar `cmov` per lane.)
     #[inline(always)]
     pub fn select(m: Mask, a: Self, b: Self) -> Self {
-        Self(build(|l| if m.0[l] { a.0[l] } else { b.0[l] }))
+        Self(build(|l| {
+            let set = u64::from(m.0[l]).wrapping_neg();
+            f64::from_bits((a.0[l].to_bits() & set) | (b.0[l].to_bits() & !set))
+        }))
     }
 }
 

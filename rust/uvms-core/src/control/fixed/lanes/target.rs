@@ -161,18 +161,7 @@ impl LTarget {
     pub fn sample(&mut self, lines: &LLines, t: F64s, active: Mask) {
         let tau = (t - lines.start_time) / lines.duration;
         let prev = (self.t - lines.start_time) / lines.duration;
-        // `rest_side` of t and of the last time: before (or a hold), after, or moving.
-        // (0 for a NaN time or moving, 1 before or holding, 2 after: by bit operations, so
-        // that the lanes' loop has no branch.)
-        let side = |t: F64s, tau: F64s, l: usize| -> u8 {
-            let before = lines.hold.0[l] | (tau.0[l] <= 0.0);
-            let after = !before & (tau.0[l] >= 1.0);
-            u8::from(!t.0[l].is_nan()) * (u8::from(before) | (u8::from(after) << 1))
-        };
-        let need = Mask(build(|l| {
-            let s = side(t, tau, l);
-            active.0[l] & (t.0[l] != self.t.0[l]) & ((s == 0) | (s != side(self.t, prev, l)))
-        }));
+        let need = needs_sample(lines, t, self.t, tau, prev, active);
         self.t = F64s::select(
             Mask(build(|l| active.0[l] & (t.0[l] != self.t.0[l]))),
             t,
@@ -254,6 +243,23 @@ impl LTarget {
     }
 }
 
+/// The `active` lanes where `FixedLoop::sample` samples at times `t` after samples at
+/// `last`, with `tau` and `prev` their τ on `lines`: where the time changed and either
+/// time's `TipTrajectory::rest_side` is `None` (moving, or a NaN time) or the two differ.
+// (With `before` and `at_rest` (a side, not `None`) per time, as one branch-free loop over
+// the lanes that the compiler vectorises. The same test with the sides as numbers 0, 1, 2
+// compiled to a scalar loop of about 60 instructions per lane.)
+#[inline(always)]
+fn needs_sample(lines: &LLines, t: F64s, last: F64s, tau: F64s, prev: F64s, active: Mask) -> Mask {
+    Mask(build(|l| {
+        let hold = lines.hold.0[l];
+        let (before, before_last) = (hold | (tau.0[l] <= 0.0), hold | (prev.0[l] <= 0.0));
+        let at_rest = !t.0[l].is_nan() & (before | (tau.0[l] >= 1.0));
+        let at_rest_last = !last.0[l].is_nan() & (before_last | (prev.0[l] >= 1.0));
+        active.0[l] & (t.0[l] != last.0[l]) & (!at_rest | !at_rest_last | (before != before_last))
+    }))
+}
+
 /// `TimeScaling::eval`'s (s, ds/dτ) at τ, lane by lane: cubic, or quintic where
 /// `quintic` is set.
 // (As `eval`'s tests: a NaN τ takes the polynomials.)
@@ -295,6 +301,59 @@ mod tests {
                 line.sample_with(t, target, |x| trig.sin_cos(0, x));
             }
             *target_t = t;
+        }
+    }
+
+    #[test]
+    fn the_lanes_resample_where_the_scalar_rest_sides_say() {
+        let start = Pose::new(rotation_exp(&Vector3::new(0.0, 0.4, 0.0)), Vector3::zeros());
+        let d = Vector3::new(0.3, 0.0, -0.2);
+        let lines: [TipTrajectory; LANES] = std::array::from_fn(|l| match l {
+            0 | 4 => TipTrajectory::hold(start),
+            _ => TipTrajectory::line_by(
+                start,
+                d,
+                Vector3::zeros(),
+                0.1 * l as f64 - 0.2,
+                0.5 + 0.25 * l as f64,
+                TimeScaling::Cubic,
+            )
+            .unwrap(),
+        });
+        let refs: [&TipTrajectory; LANES] = std::array::from_fn(|l| &lines[l]);
+        let ll = LLines::gather(&refs);
+        let times = [
+            f64::NAN,
+            f64::NEG_INFINITY,
+            -1.0,
+            -0.2,
+            -0.0,
+            0.0,
+            0.1,
+            0.3,
+            0.7,
+            1.0,
+            1.3,
+            2.5,
+            f64::INFINITY,
+        ];
+        let tau = |t: F64s| (t - ll.start_time) / ll.duration;
+        for (i, &a) in times.iter().enumerate() {
+            for (j, &b) in times.iter().enumerate() {
+                // Lane l's two times are shifted by l along the list.
+                let t = F64s::from_fn(|l| times[(i + l) % times.len()]);
+                let last = F64s::from_fn(|l| times[(j + 2 * l) % times.len()]);
+                let active = Mask(build(|l| (i + j + l) % 5 != 0));
+                let got = needs_sample(&ll, t, last, tau(t), tau(last), active);
+                for (l, line) in lines.iter().enumerate() {
+                    let (t, last) = (t.0[l], last.0[l]);
+                    let side = line.rest_side(t);
+                    let want = active.0[l]
+                        && t != last
+                        && (side.is_none() || side != line.rest_side(last));
+                    assert_eq!(got.0[l], want, "lane {l}, t {t}, last {last} ({a}, {b})");
+                }
+            }
         }
     }
 
