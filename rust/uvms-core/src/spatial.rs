@@ -154,6 +154,27 @@ pub fn axis_rotation(axis: &Vector3<f64>, q: f64) -> Matrix3<f64> {
     *Rotation3::from_axis_angle(&Unit::new_unchecked(*axis), q).matrix()
 }
 
+/// [`axis_rotation`] for an angle q ≠ 0 given by (sin q, cos q): nalgebra's
+/// `Rotation3::from_axis_angle` formula (Rodrigues'), term for term, so that with libm's
+/// `q.sin_cos()` it is [`axis_rotation`] bit for bit (which is the identity at q = 0).
+#[inline]
+pub fn axis_rotation_sin_cos(axis: &Vector3<f64>, (sin, cos): (f64, f64)) -> Matrix3<f64> {
+    let (ux, uy, uz) = (axis.x, axis.y, axis.z);
+    let (sqx, sqy, sqz) = (ux * ux, uy * uy, uz * uz);
+    let one_m_cos = 1.0 - cos;
+    Matrix3::new(
+        sqx + (1.0 - sqx) * cos,
+        ux * uy * one_m_cos - uz * sin,
+        ux * uz * one_m_cos + uy * sin,
+        ux * uy * one_m_cos + uz * sin,
+        sqy + (1.0 - sqy) * cos,
+        uy * uz * one_m_cos - ux * sin,
+        ux * uz * one_m_cos - uy * sin,
+        uy * uz * one_m_cos + ux * sin,
+        sqz + (1.0 - sqz) * cos,
+    )
+}
+
 /// Spatial inertia (linear-first) of a rigid body with mass `m` (kg), centre of mass `c`
 /// (m) and rotational inertia `ic` about the centre of mass (kg·m²), all in the body frame,
 /// taken at the body-frame origin: `[[m·1, −m[c]×], [m[c]×, I_c − m[c]×[c]×]]`.
@@ -175,6 +196,28 @@ mod tests {
 
     fn pose() -> Pose {
         Pose::from_xyz_rpy([0.3, -0.2, 0.5], [0.4, -0.7, 1.1])
+    }
+
+    /// Rodrigues' formula from (sin, cos) is nalgebra's `from_axis_angle` bit for bit with
+    /// libm's sin/cos, for unit axes in every direction and angles of both signs.
+    #[test]
+    fn axis_rotation_from_sin_cos_is_from_axis_angle_exactly() {
+        let axes = [
+            Vector3::x(),
+            Vector3::y(),
+            -Vector3::z(),
+            Vector3::new(1.0, -2.0, 0.5).normalize(),
+            Vector3::new(-0.3, 0.1, 0.9).normalize(),
+        ];
+        for axis in &axes {
+            for q in [1e-300, -1e-9, 0.37, -1.2, 3.0, -7.5, 1e5] {
+                let a = axis_rotation(axis, q);
+                let b = axis_rotation_sin_cos(axis, q.sin_cos());
+                for (x, y) in a.iter().zip(b.iter()) {
+                    assert_eq!(x.to_bits(), y.to_bits(), "axis {axis:?}, q {q}");
+                }
+            }
+        }
     }
 
     #[test]

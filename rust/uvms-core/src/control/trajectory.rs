@@ -142,6 +142,13 @@ pub enum TipTrajectory {
 /// Robust for angles near 0 and π and for matrices a few ulps from orthonormal (via the
 /// quaternion of Shepperd's method and atan2, no acos).
 pub fn rotation_vector(r: &Matrix3<f64>) -> Vector3<f64> {
+    rotation_vector_with(r, f64::atan2)
+}
+
+/// [`rotation_vector`] with its angle atan2(s, w) taken from `atan2(s, w)` (s ≥ 0, w ≥ 0),
+/// e.g. [`crate::trig::angle`]'s series for the small rotations of a tracking error.
+#[inline]
+pub fn rotation_vector_with(r: &Matrix3<f64>, atan2: impl Fn(f64, f64) -> f64) -> Vector3<f64> {
     let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r));
     let (w, v) = (q.scalar(), q.imag());
     let (w, v) = if w < 0.0 { (-w, -v) } else { (w, v) };
@@ -150,7 +157,7 @@ pub fn rotation_vector(r: &Matrix3<f64>) -> Vector3<f64> {
         // θ ≈ 2 s: φ = 2 v (1 + O(θ²)).
         return v * (2.0 / w.max(1e-300));
     }
-    v * (2.0 * s.atan2(w) / s)
+    v * (2.0 * atan2(s, w) / s)
 }
 
 /// Rotation matrix of a rotation vector (exp map).

@@ -6,16 +6,35 @@
 
 use crate::dynamics::data::Data;
 use crate::model::Model;
-use crate::spatial::{axis_rotation, Pose};
+use crate::spatial::{axis_rotation_sin_cos, Pose};
 use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 
 /// Fill `data.local` and `data.world` for a configuration.
 pub fn update(model: &Model, data: &mut Data, pos: &Vector3<f64>, rot: &Matrix3<f64>, q: &[f64]) {
+    update_with(model, data, pos, rot, q, |_, x| x.sin_cos());
+}
+
+/// [`update`] with each joint rotation's (sin q_k, cos q_k) from `sin_cos(k, q_k)` (joint
+/// k, rad), e.g. a [`crate::trig::TrigCache`]; with libm's `sin_cos` it is [`update`] bit
+/// for bit.
+pub fn update_with(
+    model: &Model,
+    data: &mut Data,
+    pos: &Vector3<f64>,
+    rot: &Matrix3<f64>,
+    q: &[f64],
+    mut sin_cos: impl FnMut(usize, f64) -> (f64, f64),
+) {
     debug_assert_eq!(q.len(), model.njoints());
     data.world[0] = Pose::new(*rot, *pos);
     for (k, j) in model.joints.iter().enumerate() {
         let i = k + 1;
-        let local = Pose::new(j.origin.rot * axis_rotation(&j.axis, q[k]), j.origin.pos);
+        let turn = if q[k] != 0.0 {
+            axis_rotation_sin_cos(&j.axis, sin_cos(k, q[k]))
+        } else {
+            Matrix3::identity()
+        };
+        let local = Pose::new(j.origin.rot * turn, j.origin.pos);
         data.local[i] = local;
         data.world[i] = data.world[i - 1].compose(&local);
     }

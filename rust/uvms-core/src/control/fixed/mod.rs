@@ -453,15 +453,21 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             let row = r.rows[a];
             twist[row] + r.task_gain * k.error[row]
         });
-        // J Jᵀ as Σ_c j_c j_cᵀ over the columns j_c of J, whole columns at a time (exactly
-        // symmetric: entries (a, b) and (b, a) are the same products in the same order).
+        // J Jᵀ as Σ_c j_c j_cᵀ over the columns j_c of J: the lower triangle, mirrored
+        // (exactly symmetric: entries (a, b) and (b, a) are the same products in the same
+        // order, as when both are summed).
         let mut jjt = SMatrix::<f64, M, M>::zeros();
         for c in 0..N {
             let col = jt.column(c);
             for b in 0..M {
-                for a in 0..M {
+                for a in b..M {
                     jjt[(a, b)] += col[a] * col[b];
                 }
+            }
+        }
+        for b in 1..M {
+            for a in 0..b {
+                jjt[(a, b)] = jjt[(b, a)];
             }
         }
         // No damping while σ_min ≥ σ₀, i.e. while J Jᵀ − σ₀² I is positive definite (the
@@ -508,21 +514,23 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         let h = grad * (r.kappa * soft) - self.gamma * soft;
         // ζ = J⁺ (v_t + J h) − h with J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹: one M-vector solve (J⁺ itself
         // is not needed).
-        let mut w = SMatrix::<f64, M, 1>::from_fn(|a, _| {
-            let mut v = vt[a];
-            for c in 0..N {
-                v += jt[(a, c)] * h[c];
-            }
-            v
-        });
-        ch.solve_mut(&mut w);
-        let zeta = SVector::<f64, N>::from_fn(|c, _| {
-            let mut v = -h[c];
+        // Each entry is summed in the order of the scalar sums w_a = v_a + Σ_c J_ac h_c and
+        // ζ_c = −h_c + Σ_a J_ac w_a, one column (row) of J at a time for all entries.
+        let mut w = vt;
+        for c in 0..N {
+            let (col, hc) = (jt.column(c), h[c]);
             for a in 0..M {
-                v += jt[(a, c)] * w[a];
+                w[a] += col[a] * hc;
             }
-            v
-        });
+        }
+        ch.solve_mut(&mut w);
+        let mut zeta = -h;
+        for a in 0..M {
+            let wa = w[a];
+            for c in 0..N {
+                zeta[c] += jt[(a, c)] * wa;
+            }
+        }
         if zeta.iter().any(|z| !z.is_finite()) {
             return Err(ControlError::Dynamics(crate::DynamicsError::NonFinite));
         }

@@ -3,15 +3,22 @@
 //! ([`crate::dynamics::crba`]), with their results copied into fixed-size matrices.
 
 use super::{Backend, ControlDynamics, PoseError, TaskKinematics, VehiclePose};
-use crate::control::redundancy::{euler_rate_matrix, roll_pitch};
+use crate::control::redundancy::euler_rate_matrix_sin_cos;
 use crate::control::smc::right_jacobian_inverse;
-use crate::control::trajectory::{rotation_vector, TipTarget};
+use crate::control::trajectory::{rotation_vector, rotation_vector_with, TipTarget};
 use crate::dynamics;
 use crate::dynamics::data::Data;
 use crate::dynamics::kinematics;
 use crate::dynamics::two_velocity::{rnea_two_velocity, RneaScratch, TwoVelocityTerms};
 use crate::model::Model;
-use nalgebra::{SVector, Vector3};
+use crate::trig::{angle, asin, TrigCache};
+use nalgebra::{Matrix3, SVector, Vector3};
+
+/// The joints whose sin/cos the backend caches (the fixed loop's largest arm); roll and
+/// pitch take the two slots after them.
+const CACHED_JOINTS: usize = 6;
+const ROLL: usize = CACHED_JOINTS;
+const PITCH: usize = CACHED_JOINTS + 1;
 
 /// Spatial kinematics and dynamics on a model's [`Data`].
 #[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
@@ -22,6 +29,9 @@ pub struct Spatial {
     /// of the 6 + 6 per body divisions of the centres and their Jacobians.
     inv_mass: f64,
     inv_volume: f64,
+    /// sin/cos of the joint angles and of roll and pitch: the evaluations of one period
+    /// lie within milliradians of each other ([`TrigCache`]). Emptied per episode.
+    trig: TrigCache<{ CACHED_JOINTS + 2 }>,
 }
 
 impl Spatial {
@@ -38,7 +48,22 @@ impl Spatial {
                     0.0
                 }
             },
+            trig: TrigCache::new(),
         }
+    }
+
+    /// [`kinematics::update`] with the joints' sin/cos from the cache.
+    fn update(&mut self, model: &Model, pose: VehiclePose<'_>, q: &[f64]) -> Matrix3<f64> {
+        let rot = pose.attitude.to_rotation_matrix().into_inner();
+        let trig = &mut self.trig;
+        kinematics::update_with(model, &mut self.data, pose.position, &rot, q, |k, x| {
+            if k < CACHED_JOINTS {
+                trig.sin_cos(k, x)
+            } else {
+                x.sin_cos()
+            }
+        });
+        rot
     }
 }
 
@@ -65,6 +90,10 @@ pub fn pose_error(
 }
 
 impl<const N: usize> Backend<N> for Spatial {
+    fn clear_caches(&mut self) {
+        self.trig = TrigCache::new();
+    }
+
     fn clear_scratch(&mut self) {
         self.data.clear();
     }
@@ -77,12 +106,11 @@ impl<const N: usize> Backend<N> for Spatial {
         target: &TipTarget,
         out: &mut TaskKinematics<N>,
     ) {
-        let rot = pose.attitude.to_rotation_matrix().into_inner();
-        let data = &mut self.data;
-        kinematics::update(model, data, pose.position, &rot, q);
+        self.update(model, pose, q);
+        let data = &self.data;
         let tip = kinematics::end_effector(model, data);
         let ep = target.position - tip.pos;
-        let eo = rotation_vector(&(target.rotation * tip.rot.transpose()));
+        let eo = rotation_vector_with(&(target.rotation * tip.rot.transpose()), |s, w| angle(w, s));
         out.error = [ep.x, ep.y, ep.z, eo.x, eo.y, eo.z];
         // Tool and centre Jacobians (as `kinematics::jacobian` and
         // `redundancy::center_jacobians`).
@@ -139,8 +167,14 @@ impl<const N: usize> Backend<N> for Spatial {
         }
         out.d = r_cg - r_cb;
         if out.attitude {
-            (out.roll, out.pitch) = roll_pitch(&base.rot);
-            out.euler_rate = euler_rate_matrix(out.roll, out.pitch);
+            // As `roll_pitch` and `euler_rate_matrix`, with the series of `trig` for the
+            // small angles and the cache's sin/cos.
+            let r = &base.rot;
+            out.roll = angle(r[(2, 2)], r[(2, 1)]);
+            out.pitch = -asin(r[(2, 0)].clamp(-1.0, 1.0));
+            let t = &mut self.trig;
+            out.euler_rate =
+                euler_rate_matrix_sin_cos(t.sin_cos(ROLL, out.roll), t.sin_cos(PITCH, out.pitch));
         }
     }
 
@@ -164,9 +198,8 @@ impl<const N: usize> Backend<N> for Spatial {
         zeta_r_dot: &SVector<f64, N>,
         out: &mut ControlDynamics<N>,
     ) {
-        let rot = pose.attitude.to_rotation_matrix().into_inner();
+        self.update(model, pose, q);
         let data = &mut self.data;
-        kinematics::update(model, data, pose.position, &rot, q);
         rnea_two_velocity(
             model,
             data,

@@ -141,8 +141,12 @@ impl IndexValue {
 /// ZYX Euler-rate map T(Θ): [φ̇, θ̇, ψ̇] = T(φ, θ) ω for the body angular velocity ω
 /// (Fossen's T_Θ; singular at θ = ±90°).
 pub fn euler_rate_matrix(roll: f64, pitch: f64) -> Matrix3<f64> {
-    let (sf, cf) = roll.sin_cos();
-    let (st, ct) = pitch.sin_cos();
+    euler_rate_matrix_sin_cos(roll.sin_cos(), pitch.sin_cos())
+}
+
+/// [`euler_rate_matrix`] from (sin, cos) of roll and of pitch.
+#[inline]
+pub fn euler_rate_matrix_sin_cos((sf, cf): (f64, f64), (st, ct): (f64, f64)) -> Matrix3<f64> {
     let tt = st / ct;
     Matrix3::new(1.0, sf * tt, cf * tt, 0.0, cf, -sf, 0.0, sf / ct, cf / ct)
 }
