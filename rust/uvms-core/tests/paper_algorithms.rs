@@ -315,6 +315,68 @@ fn two_velocity_rnea_reduces_to_the_plant_rnea() {
     }
 }
 
+/// The unit-payload terms (M₁ζ̇_r, C₁(ζ)ζ_r, G₁ for 1 kg at the tool origin) are what a
+/// 1 kg point mass at the tool adds to the two-velocity RNEA: the difference of two full
+/// evaluations, with and without the mass, in still water and in a current.
+#[test]
+fn unit_payload_terms_are_what_a_kilogram_at_the_tool_adds() {
+    let mut rng = Rng(21);
+    for mut model in models() {
+        for current in [Vector3::zeros(), Vector3::new(0.3, -0.2, 0.1)] {
+            model.env.current = current;
+            let mut loaded = model.clone();
+            let last = loaded.bodies.len() - 1;
+            loaded.bodies[last] = model.bodies[last].with_point_load(1.0, 0.0, &model.tip.pos);
+            let n = model.ndof();
+            let mut data = Data::new(&model);
+            let (mut sc, mut sc_loaded) = (RneaScratch::new(&model), RneaScratch::new(&model));
+            for _ in 0..10 {
+                let (c, zeta, zd) = random_state(&model, &mut rng);
+                let zr = rng.vec(n, 0.8);
+                c.update(&model, &mut data);
+                let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+                let t = TwoVelocityTerms::ALL;
+                rnea_two_velocity(&model, &data, &mut sc, &zeta, &zr, &zd, t, &mut a);
+                rnea_two_velocity(&loaded, &data, &mut sc_loaded, &zeta, &zr, &zd, t, &mut b);
+                for k in 0..n {
+                    let unit = sc.unit_mass[k] + sc.unit_coriolis[k] + sc.unit_gravity[k];
+                    let added = b[k] - a[k];
+                    assert!(
+                        (unit - added).abs() < 1e-9 * (1.0 + a[k].abs()),
+                        "{} dof {k}: unit terms {unit} vs added {added}",
+                        model.spec().name
+                    );
+                }
+                // Each term alone: G₁ with ζ = ζ_r = ζ̇_r = 0, M₁ζ̇_r with ζ = ζ_r = 0.
+                let zero = vec![0.0; n];
+                rnea_two_velocity(&model, &data, &mut sc, &zero, &zero, &zero, t, &mut a);
+                rnea_two_velocity(
+                    &loaded,
+                    &data,
+                    &mut sc_loaded,
+                    &zero,
+                    &zero,
+                    &zero,
+                    t,
+                    &mut b,
+                );
+                for k in 0..n {
+                    assert!((sc.unit_gravity[k] - (b[k] - a[k])).abs() < 1e-9 * (1.0 + a[k].abs()));
+                    assert_eq!(sc.unit_mass[k], 0.0);
+                    assert_eq!(sc.unit_coriolis[k], 0.0);
+                }
+                rnea_two_velocity(&model, &data, &mut sc, &zero, &zero, &zd, t, &mut a);
+                rnea_two_velocity(&loaded, &data, &mut sc_loaded, &zero, &zero, &zd, t, &mut b);
+                for k in 0..n {
+                    let added = b[k] - a[k] - sc.unit_gravity[k];
+                    assert!((sc.unit_mass[k] - added).abs() < 1e-9 * (1.0 + a[k].abs()));
+                    assert_eq!(sc.unit_coriolis[k], 0.0);
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn two_velocity_drag_reduces_to_strip_theory_and_dissipates() {
     let model = Model::preset("paper-planar").unwrap();

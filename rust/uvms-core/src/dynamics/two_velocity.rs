@@ -100,6 +100,7 @@ pub fn rnea_two_velocity(
     dynamics::expand(model, zeta_r, sc.wf.as_mut_slice());
     dynamics::expand(model, zeta_r_dot, sc.af.as_mut_slice());
     let gravity_earth = Vector3::new(0.0, 0.0, env.g);
+    let still_water = env.current == Vector3::zeros();
     for i in 0..nb {
         if i == 0 {
             sc.v[0] = Vector6::from_column_slice(&sc.vf.as_slice()[..6]);
@@ -121,16 +122,28 @@ pub fn rnea_two_velocity(
         let rot = data.world[i].rot;
         let (v, w) = (sc.v[i], sc.w[i]);
         let mut f = Vector6::zeros();
-        let vc = rot.transpose() * env.current;
-        let vc6 = stack(&vc, &Vector3::zeros());
-        let (vr, wr) = (v - vc6, w - vc6);
-        if terms.inertial {
-            let a = sc.acc[i] + sc.avel[i];
-            f += body.inertia * a;
-            f += body_coriolis(&body.inertia_rb, &v, &w);
-            f += body_coriolis(&body.added_mass, &vr, &wr);
-            f += body.added_mass * stack(&ang(&v).cross(&vc), &Vector3::zeros());
-        }
+        // In still water the relative velocities are the velocities, and the rigid and
+        // added-mass Coriolis terms are one term of the total inertia (K is linear in I).
+        let (vr, wr) = if still_water {
+            if terms.inertial {
+                let a = sc.acc[i] + sc.avel[i];
+                f += body.inertia * a;
+                f += body_coriolis(&body.inertia, &v, &w);
+            }
+            (v, w)
+        } else {
+            let vc = rot.transpose() * env.current;
+            let vc6 = stack(&vc, &Vector3::zeros());
+            let (vr, wr) = (v - vc6, w - vc6);
+            if terms.inertial {
+                let a = sc.acc[i] + sc.avel[i];
+                f += body.inertia * a;
+                f += body_coriolis(&body.inertia_rb, &v, &w);
+                f += body_coriolis(&body.added_mass, &vr, &wr);
+                f += body.added_mass * stack(&ang(&v).cross(&vc), &Vector3::zeros());
+            }
+            (vr, wr)
+        };
         if terms.damping {
             if i == 0 {
                 for k in 0..6 {
@@ -164,22 +177,30 @@ pub fn rnea_two_velocity(
     let ip = rigid_inertia(1.0, &c, &Matrix3::zeros());
     let (v, w) = (sc.v[last], sc.w[last]);
     let gb = data.world[last].rot.transpose() * gravity_earth;
-    let wrenches = [
+    let mut wrenches = [
         ip * sc.acc[last],
         ip * sc.avel[last] + body_coriolis(&ip, &v, &w),
         -stack(&gb, &c.cross(&gb)),
     ];
-    for (k, wrench) in wrenches.iter().enumerate() {
-        for f in sc.f.iter_mut() {
-            *f = Vector6::zeros();
+    // The three wrenches act on the last body alone: one backward pass carries them down
+    // the chain together (as `project` would each, with every other body's wrench zero).
+    let nf = model.nfree_vehicle();
+    let mut dst = [
+        sc.unit_mass.as_mut_slice(),
+        sc.unit_coriolis.as_mut_slice(),
+        sc.unit_gravity.as_mut_slice(),
+    ];
+    for i in (1..nb).rev() {
+        let axis = &model.joints[i - 1].axis;
+        for (f, out) in wrenches.iter_mut().zip(dst.iter_mut()) {
+            out[nf + i - 1] = axis.dot(&ang(f));
+            *f = data.local[i].force_to_parent(f);
         }
-        sc.f[last] = *wrench;
-        let dst = match k {
-            0 => &mut sc.unit_mass,
-            1 => &mut sc.unit_coriolis,
-            _ => &mut sc.unit_gravity,
-        };
-        project(model, data, &mut sc.f, &mut sc.tau, dst.as_mut_slice());
+    }
+    for (f, out) in wrenches.iter().zip(dst.iter_mut()) {
+        for (o, &k) in out.iter_mut().zip(model.free_vehicle.iter()) {
+            *o = f[k];
+        }
     }
 }
 

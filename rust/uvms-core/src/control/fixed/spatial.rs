@@ -3,7 +3,7 @@
 //! ([`crate::dynamics::crba`]), with their results copied into fixed-size matrices.
 
 use super::{Backend, ControlDynamics, PoseError, TaskKinematics, VehiclePose};
-use crate::control::redundancy::euler_rate_matrix_sin_cos;
+use crate::control::redundancy::{euler_rate_matrix_sin_cos, roll_pitch_with};
 use crate::control::smc::right_jacobian_inverse;
 use crate::control::trajectory::{rotation_vector, rotation_vector_with, TipTarget};
 use crate::dynamics;
@@ -12,7 +12,7 @@ use crate::dynamics::kinematics;
 use crate::dynamics::two_velocity::{rnea_two_velocity, RneaScratch, TwoVelocityTerms};
 use crate::model::Model;
 use crate::trig::{angle, asin, TrigCache};
-use nalgebra::{Matrix3, SVector, Vector3};
+use nalgebra::{SVector, Vector3};
 
 /// The joints whose sin/cos the backend caches (the fixed loop's largest arm); roll and
 /// pitch take the two slots after them.
@@ -53,7 +53,7 @@ impl Spatial {
     }
 
     /// [`kinematics::update`] with the joints' sin/cos from the cache.
-    fn update(&mut self, model: &Model, pose: VehiclePose<'_>, q: &[f64]) -> Matrix3<f64> {
+    fn update(&mut self, model: &Model, pose: VehiclePose<'_>, q: &[f64]) {
         let rot = pose.attitude.to_rotation_matrix().into_inner();
         let trig = &mut self.trig;
         kinematics::update_with(model, &mut self.data, pose.position, &rot, q, |k, x| {
@@ -63,7 +63,6 @@ impl Spatial {
                 x.sin_cos()
             }
         });
-        rot
     }
 }
 
@@ -169,9 +168,7 @@ impl<const N: usize> Backend<N> for Spatial {
         if out.attitude {
             // As `roll_pitch` and `euler_rate_matrix`, with the series of `trig` for the
             // small angles and the cache's sin/cos.
-            let r = &base.rot;
-            out.roll = angle(r[(2, 2)], r[(2, 1)]);
-            out.pitch = -asin(r[(2, 0)].clamp(-1.0, 1.0));
+            (out.roll, out.pitch) = roll_pitch_with(&base.rot, |y, x| angle(x, y), asin);
             let t = &mut self.trig;
             out.euler_rate =
                 euler_rate_matrix_sin_cos(t.sin_cos(ROLL, out.roll), t.sin_cos(PITCH, out.pitch));

@@ -153,8 +153,20 @@ pub fn euler_rate_matrix_sin_cos((sf, cf): (f64, f64), (st, ct): (f64, f64)) -> 
 
 /// Roll and pitch (ZYX Euler, rad) of a body → earth rotation.
 pub fn roll_pitch(rot: &Matrix3<f64>) -> (f64, f64) {
-    let roll = rot[(2, 1)].atan2(rot[(2, 2)]);
-    let pitch = -rot[(2, 0)].clamp(-1.0, 1.0).asin();
+    roll_pitch_with(rot, f64::atan2, f64::asin)
+}
+
+/// [`roll_pitch`] with the roll's atan2(y, x) and the pitch's asin taken from `atan2` and
+/// `asin`, e.g. the series of [`crate::trig`] for the small angles of a vehicle that
+/// stays near level.
+#[inline]
+pub fn roll_pitch_with(
+    rot: &Matrix3<f64>,
+    atan2: impl Fn(f64, f64) -> f64,
+    asin: impl Fn(f64) -> f64,
+) -> (f64, f64) {
+    let roll = atan2(rot[(2, 1)], rot[(2, 2)]);
+    let pitch = -asin(rot[(2, 0)].clamp(-1.0, 1.0));
     (roll, pitch)
 }
 
