@@ -448,9 +448,18 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         let k = &self.kin;
         let r = &self.resolver;
         let twist = self.target.twist();
-        let jt = SMatrix::<f64, M, N>::from_fn(|a, c| k.jac[(r.rows[a], c)]);
+        // The task's rows of J and of the twist; the six rows of a spatial task are the
+        // leading ones, a copy (the gather through `rows` cost about 150 instructions).
+        let leading = r.rows == std::array::from_fn(|a| a);
+        // (By index: nalgebra's `fixed_rows(0).into_owned()` copies through a strided view
+        // at about 680 instructions.)
+        let jt = if leading {
+            SMatrix::<f64, M, N>::from_fn(|a, c| k.jac[(a, c)])
+        } else {
+            SMatrix::<f64, M, N>::from_fn(|a, c| k.jac[(r.rows[a], c)])
+        };
         let vt = SVector::<f64, M>::from_fn(|a, _| {
-            let row = r.rows[a];
+            let row = if leading { a } else { r.rows[a] };
             twist[row] + r.task_gain * k.error[row]
         });
         // J Jᵀ as Σ_c j_c j_cᵀ over the columns j_c of J: the lower triangle, mirrored
@@ -543,7 +552,7 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         CfgRate {
             pos: x.att * v,
             att: (x.att.quaternion() * Quaternion::from_parts(0.0, w)).coords * 0.5,
-            q: zeta.fixed_rows::<J>(NF).into_owned(),
+            q: SVector::from_fn(|j, _| zeta[NF + j]),
         }
     }
 
@@ -715,9 +724,11 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         // inverting M̂ and then its blocks. M̂ is positive definite iff A and S_C are.
         let (a_v, a_q, minv_diag) = {
             let m = &dy.mass;
-            let a: SMatrix<f64, NF, NF> = m.fixed_view::<NF, NF>(0, 0).into_owned();
-            let b: SMatrix<f64, NF, J> = m.fixed_view::<NF, J>(0, NF).into_owned();
-            let c: SMatrix<f64, J, J> = m.fixed_view::<J, J>(NF, NF).into_owned();
+            // The blocks by index (a view's `into_owned` copies the 6 x 6 block at about
+            // 450 instructions).
+            let a = SMatrix::<f64, NF, NF>::from_fn(|i, j| m[(i, j)]);
+            let b = SMatrix::<f64, NF, J>::from_fn(|i, j| m[(i, NF + j)]);
+            let c = SMatrix::<f64, J, J>::from_fn(|i, j| m[(NF + i, NF + j)]);
             let a_inv = SpdFactor::new(&a).ok_or_else(not_pd)?.inverse();
             let c_inv = SpdFactor::new(&c).ok_or_else(not_pd)?.inverse();
             let s_a = a - b * c_inv * b.transpose();
