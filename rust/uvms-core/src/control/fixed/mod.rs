@@ -453,7 +453,11 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         let leading = r.rows == std::array::from_fn(|a| a);
         // (By index: nalgebra's `fixed_rows(0).into_owned()` copies through a strided view
         // at about 680 instructions.)
-        let jt = if leading {
+        let jt = if M == 6 && leading {
+            // All six rows: the same column-major storage, one memcpy (`from_fn` copied
+            // entry by entry at about 170 instructions).
+            SMatrix::<f64, M, N>::from_column_slice(k.jac.as_slice())
+        } else if leading {
             SMatrix::<f64, M, N>::from_fn(|a, c| k.jac[(a, c)])
         } else {
             SMatrix::<f64, M, N>::from_fn(|a, c| k.jac[(r.rows[a], c)])
@@ -733,15 +737,20 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
             let c_inv = SpdFactor::new(&c).ok_or_else(not_pd)?.inverse();
             let s_a = a - b * c_inv * b.transpose();
             let s_c = c - b.transpose() * a_inv * b;
-            let s_a_inv = SpdFactor::new(&s_a).ok_or_else(not_pd)?.inverse();
-            let s_c_inv = SpdFactor::new(&s_c).ok_or_else(not_pd)?.inverse();
-            let diag = SVector::<f64, N>::from_fn(|k, _| {
-                if k < NF {
-                    s_a_inv[(k, k)]
-                } else {
-                    s_c_inv[(k - NF, k - NF)]
-                }
-            });
+            // Of S_A⁻¹ and S_C⁻¹ only the diagonals are needed (bit for bit as in the
+            // whole inverses).
+            let s_a_inv = SpdFactor::new(&s_a).ok_or_else(not_pd)?.inverse_diagonal();
+            let s_c_inv = SpdFactor::new(&s_c).ok_or_else(not_pd)?.inverse_diagonal();
+            let diag =
+                SVector::<f64, N>::from_fn(
+                    |k, _| {
+                        if k < NF {
+                            s_a_inv[k]
+                        } else {
+                            s_c_inv[k - NF]
+                        }
+                    },
+                );
             (s_a, s_c, diag)
         };
         let u = smc.sqrt_rate.component_mul(&s);
