@@ -55,6 +55,12 @@ pub struct TaskKinematics<const N: usize> {
     pub roll: f64,
     pub pitch: f64,
     pub euler_rate: Matrix3<f64>,
+    /// r = p_tool − p_vehicle (earth frame, m) when the first six columns of `jac` are
+    /// the free vehicle's [v; ω] in that order (set by the spatial backend), else `None`.
+    /// Those columns are then `[R, −[r]× R; 0, R]` with R orthonormal, and their share
+    /// of J Jᵀ has the closed form `[(1 + |r|²) I − r rᵀ, −[r]×; [r]×, I]`.
+    #[serde(skip)]
+    pub lever: Option<Vector3<f64>>,
 }
 
 impl<const N: usize> Default for TaskKinematics<N> {
@@ -68,6 +74,7 @@ impl<const N: usize> Default for TaskKinematics<N> {
             roll: 0.0,
             pitch: 0.0,
             euler_rate: Matrix3::identity(),
+            lever: None,
         }
     }
 }
@@ -470,7 +477,40 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         // (exactly symmetric: entries (a, b) and (b, a) are the same products in the same
         // order, as when both are summed).
         let mut jjt = SMatrix::<f64, M, M>::zeros();
-        for c in 0..N {
+        // The free vehicle's six columns of a six-row task in closed form (see
+        // `TaskKinematics::lever`; equal to their sum to rounding, as R Rᵀ = I is),
+        // [(1 + |r|²) I − r rᵀ, −[r]×; [r]×, I]: about 200 instructions less than the sum.
+        // (The same closed forms of J_v h_v and J_vᵀ w in the solve below cost more than
+        // their loops: they break the loops' vectorisation.)
+        let first = match k.lever {
+            Some(r) if M == 6 && leading && NF == 6 => {
+                let rr = r.norm_squared();
+                for b in 0..3 {
+                    for a in b..3 {
+                        let diag = if a == b { 1.0 + rr } else { 0.0 };
+                        jjt[(a, b)] = diag - r[a] * r[b];
+                    }
+                    jjt[(b + 3, b + 3)] = 1.0;
+                }
+                // The lower-left block [r]×.
+                let [x, y, z] = [r.x, r.y, r.z];
+                for (a, b, v) in [
+                    (3, 1, -z),
+                    (3, 2, y),
+                    (4, 0, z),
+                    (4, 2, -x),
+                    (5, 0, -y),
+                    (5, 1, x),
+                ] {
+                    jjt[(a, b)] = v;
+                }
+                NF
+            }
+            _ => 0,
+        };
+        // (A runtime start: with a constant one the compiler unrolls this loop into
+        // scalar code that costs more.)
+        for c in first..N {
             let col = jt.column(c);
             for b in 0..M {
                 for a in b..M {

@@ -116,10 +116,22 @@ impl<const N: usize> Backend<N> for Spatial {
         let base = data.world[0];
         let (inv_m, inv_v) = (self.inv_mass, self.inv_volume);
         let buoyant = inv_v > 0.0;
+        // Each body's centres of gravity and buoyancy in the earth frame, transformed once
+        // for both sums below (N = 6 + joints > bodies).
+        let nb = model.bodies.len();
+        debug_assert!(nb <= N);
+        let centres: [(Vector3<f64>, Vector3<f64>); N] = std::array::from_fn(|i| {
+            if i < nb {
+                let (b, w) = (&model.bodies[i], &data.world[i]);
+                (w.transform_point(&b.com), w.transform_point(&b.cob))
+            } else {
+                (Vector3::zeros(), Vector3::zeros())
+            }
+        });
         let (mut mc, mut vb) = (Vector3::zeros(), Vector3::zeros());
-        for (b, w) in model.bodies.iter().zip(data.world.iter()) {
-            mc += w.transform_point(&b.com) * b.mass;
-            vb += w.transform_point(&b.cob) * b.volume;
+        for (b, (com, cob)) in model.bodies.iter().zip(centres.iter()) {
+            mc += com * b.mass;
+            vb += cob * b.volume;
         }
         let r_cg = mc * inv_m;
         let r_cb = if buoyant { vb * inv_v } else { base.pos };
@@ -140,14 +152,14 @@ impl<const N: usize> Backend<N> for Spatial {
             out.jd.fixed_view_mut::<3, 1>(0, k).copy_from(&d);
         }
         let nf = model.nfree_vehicle();
-        let nb = model.bodies.len();
         let (mut sm, mut sv) = (Vector3::zeros(), Vector3::zeros());
         let (mut m_sub, mut v_sub) = (0.0, 0.0);
         for i in (1..nb).rev() {
             let b = &model.bodies[i];
             let w = &data.world[i];
-            sm += w.transform_point(&b.com) * b.mass;
-            sv += w.transform_point(&b.cob) * b.volume;
+            let (com, cob) = &centres[i];
+            sm += com * b.mass;
+            sv += cob * b.volume;
             m_sub += b.mass;
             v_sub += b.volume;
             let axis = w.rot * model.joints[i - 1].axis;
@@ -165,6 +177,7 @@ impl<const N: usize> Backend<N> for Spatial {
             out.jd.fixed_view_mut::<3, 1>(0, col).copy_from(&(cg - cb));
         }
         out.d = r_cg - r_cb;
+        out.lever = (model.free_vehicle == [0, 1, 2, 3, 4, 5]).then_some(r);
         if out.attitude {
             // As `roll_pitch` and `euler_rate_matrix`, with the series of `trig` for the
             // small angles and the cache's sin/cos.
