@@ -122,12 +122,13 @@ pub fn rnea_two_velocity(
         let rot = data.world[i].rot;
         let (v, w) = (sc.v[i], sc.w[i]);
         let mut f = Vector6::zeros();
+        if terms.inertial {
+            f += body.inertia * (sc.acc[i] + sc.avel[i]);
+        }
         // In still water the relative velocities are the velocities, and the rigid and
         // added-mass Coriolis terms are one term of the total inertia (K is linear in I).
         let (vr, wr) = if still_water {
             if terms.inertial {
-                let a = sc.acc[i] + sc.avel[i];
-                f += body.inertia * a;
                 f += body_coriolis(&body.inertia, &v, &w);
             }
             (v, w)
@@ -136,8 +137,6 @@ pub fn rnea_two_velocity(
             let vc6 = stack(&vc, &Vector3::zeros());
             let (vr, wr) = (v - vc6, w - vc6);
             if terms.inertial {
-                let a = sc.acc[i] + sc.avel[i];
-                f += body.inertia * a;
                 f += body_coriolis(&body.inertia_rb, &v, &w);
                 f += body_coriolis(&body.added_mass, &vr, &wr);
                 f += body.added_mass * stack(&ang(&v).cross(&vc), &Vector3::zeros());

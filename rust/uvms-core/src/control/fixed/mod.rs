@@ -455,11 +455,10 @@ impl<B: Backend<N>, const N: usize, const M: usize, const NF: usize, const J: us
         let k = &self.kin;
         let r = &self.resolver;
         let twist = self.target.twist();
-        // The task's rows of J and of the twist; the six rows of a spatial task are the
-        // leading ones, a copy (the gather through `rows` cost about 150 instructions).
+        // The task's rows of J and of the twist. The six rows of a spatial task are the
+        // leading ones, a copy (the gather through `rows` cost about 150 instructions, and
+        // nalgebra's `fixed_rows(0).into_owned()` through a strided view about 680).
         let leading = r.rows == std::array::from_fn(|a| a);
-        // (By index: nalgebra's `fixed_rows(0).into_owned()` copies through a strided view
-        // at about 680 instructions.)
         let jt = if M == 6 && leading {
             // All six rows: the same column-major storage, one memcpy (`from_fn` copied
             // entry by entry at about 170 instructions).
