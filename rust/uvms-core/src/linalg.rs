@@ -287,6 +287,16 @@ mod tests {
     use super::*;
     use nalgebra::{Matrix3, Matrix6, SMatrix};
 
+    /// Uniform numbers in [-1, 1) from a xorshift generator seeded with `seed`.
+    fn uniform(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        }
+    }
+
     #[test]
     fn solves_and_inverts_like_cholesky_and_rejects_indefinite_matrices() {
         let b = SMatrix::<f64, 6, 6>::from_fn(|i, j| ((i * 7 + j * 3) % 5) as f64 - 2.0);
@@ -318,13 +328,7 @@ mod tests {
 
     #[test]
     fn the_3x3_adjugate_form_equals_ldlt_to_rounding_and_agrees_on_definiteness() {
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = uniform(0x9e37_79b9_7f4a_7c15);
         for case in 0..2000 {
             // J Jᵀ of a 3 x 6 J, the resolver's matrix, with condition numbers up to ~1e4.
             let j = SMatrix::<f64, 3, 6>::from_fn(|_, _| next());
@@ -396,5 +400,50 @@ mod tests {
         // Other sizes are LDLᵀ itself.
         let a = Matrix6::<f64>::identity() * 2.0;
         assert!(matches!(SpdFactor::new(&a), Some(SpdFactor::Ldlt(_))));
+    }
+
+    /// `inverse_diagonal` is the diagonal of `inverse` bit for bit, for both factor forms
+    /// and several sizes, on random SPD matrices from well to badly conditioned ones.
+    #[test]
+    fn the_inverse_diagonal_is_the_inverses_diagonal_bit_for_bit() {
+        fn check<const M: usize>(next: &mut impl FnMut() -> f64, case: usize) -> usize {
+            let j = SMatrix::<f64, M, 8>::from_fn(|_, _| next());
+            let mut a: SMatrix<f64, M, M> = j * j.transpose();
+            // Every third case nearly singular in one direction, every fifth scaled.
+            if case % 3 == 1 {
+                let v = SMatrix::<f64, M, 1>::from_fn(|_, _| next());
+                a = a * 1e-6 + v * v.transpose();
+            }
+            if case % 5 == 2 {
+                a *= 1e-3;
+            }
+            let mut checked = 0;
+            for f in [SpdFactor::new(&a), Ldlt::new(&a).map(SpdFactor::Ldlt)]
+                .into_iter()
+                .flatten()
+            {
+                let (diag, inv) = (f.inverse_diagonal(), f.inverse());
+                for k in 0..M {
+                    assert_eq!(
+                        diag[k].to_bits(),
+                        inv[(k, k)].to_bits(),
+                        "case {case}, M {M}, k {k}"
+                    );
+                }
+                checked += 1;
+            }
+            checked
+        }
+        let mut next = uniform(0x2545_f491_4f6c_dd1d);
+        let mut forms = 0;
+        for case in 0..500 {
+            forms += check::<2>(&mut next, case);
+            forms += check::<3>(&mut next, case);
+            forms += check::<4>(&mut next, case);
+            forms += check::<6>(&mut next, case);
+            forms += check::<7>(&mut next, case);
+        }
+        // Nearly every matrix factors, both ways for M = 3.
+        assert!(forms > 5 * 500, "{forms} factorisations checked");
     }
 }
