@@ -5,6 +5,7 @@ tip RMS and energy over the completed episodes (docs/rl.md, "A joint-limit shiel
     python baselines/shield_grid.py --episodes 2048 --first-seed 6597069766656
     python baselines/shield_grid.py --episodes 2048 --first-seed 6597069766656 \\
         --settings 0.85,0.5,0.1 0.9,0.5,0.05 0.9,0.5,0.1 --env-kwargs start_joint_fraction=0.95
+    python baselines/shield_grid.py --policy ppo-torque-s1 --vetos 0.5,1 --episodes 2048
 
 The validation seeds (6597069766656 + k, i.e. 3 x 2^41 + k) are disjoint from
 ``compare``'s test seeds (2^41 + k) for any k < 2^41. The policy acts on the task of
@@ -24,7 +25,12 @@ from uvms_gym.compare import acting_kwargs
 from uvms_gym.evaluation import run_episodes
 from uvms_gym.train import parse_pairs
 
-GRID = {"start": (0.8, 0.85, 0.9, 0.95), "gain": (0.25, 0.5, 1.0), "horizon": (0.05, 0.1, 0.2)}
+GRID = {
+    "start": (0.8, 0.85, 0.9, 0.95),
+    "gain": (0.25, 0.5, 1.0),
+    "horizon": (0.05, 0.1, 0.2),
+    "veto": (0.0,),
+}
 
 
 def main() -> None:
@@ -35,7 +41,10 @@ def main() -> None:
     ap.add_argument(
         "--settings",
         nargs="*",
-        help="start,gain,horizon triples (default: the whole grid, GRID)",
+        help="start,gain,horizon[,veto] settings (default: the whole grid, GRID; veto 0)",
+    )
+    ap.add_argument(
+        "--vetos", default="0", help="comma-separated veto values of the grid (default: 0)"
     )
     ap.add_argument("--env-kwargs", nargs="*", default=[], help="key=value task settings")
     args = ap.parse_args()
@@ -45,14 +54,16 @@ def main() -> None:
         **parse_pairs(args.env_kwargs, "--env-kwargs"),
     }
     seeds = [args.first_seed + k for k in range(args.episodes)]
+    grid = {**GRID, "veto": tuple(float(v) for v in args.vetos.split(","))}
     settings = (
         [tuple(float(x) for x in s.split(",")) for s in args.settings]
         if args.settings
-        else list(itertools.product(*GRID.values()))
+        else list(itertools.product(*grid.values()))
     )
     for s in settings:
-        if len(s) != len(GRID):
-            ap.error(f"--settings: expected start,gain,horizon triples, got {s}")
+        if len(s) not in (len(GRID) - 1, len(GRID)):
+            ap.error(f"--settings: expected start,gain,horizon[,veto], got {s}")
+    settings = [s if len(s) == len(GRID) else (*s, 0.0) for s in settings]
     # The shields are built (and their settings checked) before any episode runs.
     shields = [policies.JointLimitShield(base, *s) for s in settings]
     for setting, policy in zip([None, *settings], [base, *shields], strict=True):

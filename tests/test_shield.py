@@ -123,3 +123,49 @@ def test_a_shield_keeps_a_joint_driven_into_its_limit_off_it():
     shielded, _ = run_episodes(policies.JointLimitShield(Constant(drive)), seeds, kwargs)
     assert not any(e.reason == "joint_limit" for e in shielded), [e.reason for e in shielded]
     assert sum(e.steps for e in shielded) > 3 * sum(e.steps for e in bare)
+
+
+def test_the_veto_takes_away_the_policys_action_toward_a_near_limit():
+    lim = 1.3962634
+    # Joint 1 at 0.95 of its upper half-range (halfway through the zone), joint 2 at its
+    # lower limit, joint 3 inside; no motion.
+    q = np.array([[0.95 * lim, -lim, 0.0]] * 2)
+    obs, _ = _obs_with(q, np.zeros_like(q))
+    row = np.array([0, 0, 0, 0, 1.0, -1.0, 0.7], np.float32)
+    away = np.array([0, 0, 0, 0, -0.3, 0.4, -0.7], np.float32)
+    for veto, want in [(0.0, [0.75, -0.5, 0.7]), (0.5, [0.5, 0.0, 0.7]), (1.0, [0.25, 0.5, 0.7])]:
+        shield = policies.JointLimitShield(
+            Constant(row), start=0.9, gain=0.5, horizon=0.1, veto=veto
+        )
+        push = shield.push(obs)
+        np.testing.assert_allclose(push[0], [-0.25, 0.5, 0.0], atol=1e-6)
+        actions, _ = shield.predict(obs)
+        # Toward the limit: 1 - veto x depth of the action is kept (depth 0.5 for joint 1,
+        # 1 for joint 2), then the push is added; joint 3 is inside, untouched.
+        np.testing.assert_allclose(actions[0, 4:], want, atol=1e-6)
+        # Actions away from the limits are not vetoed: the push alone is added.
+        shield = policies.JointLimitShield(
+            Constant(away), start=0.9, gain=0.5, horizon=0.1, veto=veto
+        )
+        actions, _ = shield.predict(obs)
+        np.testing.assert_allclose(actions[0, 4:], np.clip(away[4:] + push[0], -1, 1), atol=1e-6)
+    # With veto 0 the shield is the push alone, bit for bit (the rule before the veto).
+    zero = policies.JointLimitShield(Constant(row), start=0.9, gain=0.5, horizon=0.1, veto=0.0)
+    want = np.clip(row[4:] + zero.push(obs), -1.0, 1.0).astype(np.float32)
+    np.testing.assert_array_equal(zero.predict(obs)[0][:, 4:], want)
+    assert policies.SHIELD_DEFAULTS["veto"] == 1.0
+    with pytest.raises(ValueError, match="shield veto"):
+        policies.JointLimitShield(Constant(row), veto=1.5)
+
+
+def test_a_full_veto_keeps_a_joint_driven_at_full_torque_off_its_limit():
+    # Joint 1 at its full torque: the push alone (0.5 at the limit) does not outweigh it,
+    # so every episode ends at the limit; with veto 1 the drive is taken away at the limit.
+    drive = np.zeros(7, np.float32)
+    drive[4] = 1.0
+    seeds = list(range(100, 104))
+    kwargs = {"action_mode": "torque", "episode_seconds": 3.0}
+    pushed, _ = run_episodes(policies.JointLimitShield(Constant(drive), veto=0.0), seeds, kwargs)
+    assert all(e.reason == "joint_limit" for e in pushed), [e.reason for e in pushed]
+    vetoed, _ = run_episodes(policies.JointLimitShield(Constant(drive), veto=1.0), seeds, kwargs)
+    assert not any(e.reason == "joint_limit" for e in vetoed), [e.reason for e in vetoed]

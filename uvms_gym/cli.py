@@ -34,8 +34,11 @@ def demo(args: argparse.Namespace) -> int:
 
     if args.preset == "paper-planar":
         names = ["smc", "smc-horizontal", "smc-han", "smc-ik", "smc-torque", *policies.SHIPPED]
-        # The shipped torque-mode policy once more, inside the joint-limit shield.
-        names.append("ppo-torque" + policies.SHIELD_SUFFIX)
+        # The shipped torque-mode policies (the three training seeds) once more, inside the
+        # joint-limit shield.
+        names += [
+            n + policies.SHIELD_SUFFIX for n in policies.SHIPPED if n.startswith("ppo-torque")
+        ]
         print(
             f"\n  Learned policies against the paper's controller: {len(names)} policies on "
             f"the same {args.episodes} seeded episodes of UVMS-v0 (uvms-gym compare)\n"

@@ -243,7 +243,7 @@ class MLPPolicy:
 
 #: The shield's default settings (:class:`JointLimitShield`), chosen on validation seeds
 #: that ``compare`` does not use (docs/rl.md, "A joint-limit shield").
-SHIELD_DEFAULTS = {"start": 0.9, "gain": 0.5, "horizon": 0.1}
+SHIELD_DEFAULTS = {"start": 0.9, "gain": 0.5, "horizon": 0.1, "veto": 1.0}
 
 #: The suffix of a policy name that wraps it in the default shield (``ppo-torque+shield``).
 SHIELD_SUFFIX = "+shield"
@@ -262,7 +262,11 @@ class JointLimitShield:
     push = gain * (max(0, -min(p, p̂) - start) - max(0, max(p, p̂) - start)) / (1 - start).
     (Where p and p̂ lie near opposite limits, a joint crossing its range within
     ``horizon``, both terms count: the one of the limit it is heading for may win.)
-    Thrusters are untouched.
+    With ``veto`` > 0 it also takes away part of the policy's own action toward that
+    limit, a share growing linearly from 0 at ``start`` to ``veto`` at the limit:
+    a → a (1 - veto * min(1, depth)), depth = max(0, max(p, p̂) - start) / (1 - start) for
+    a > 0 (the lower limit's for a < 0). With ``veto`` = 1, a joint at its limit gets the
+    push alone, however hard the policy drives it there. Thrusters are untouched.
 
     Args:
         policy: the wrapped policy (``predict``; ``bind`` if it has one), acting in
@@ -271,6 +275,8 @@ class JointLimitShield:
         gain: the push at the limit, as a fraction of the joint's ``max_torque``, in
             [0, 1000].
         horizon: the look-ahead of the prediction, s, in [0, 10].
+        veto: the share of the policy's action toward a limit removed at that limit, in
+            [0, 1] (0: the push alone).
 
     ``env_kwargs``, ``metadata`` (with a ``shield`` entry) and ``folder`` are the wrapped
     policy's. Without ``bind``, ``predict`` takes the joint limits and the observation
@@ -284,17 +290,20 @@ class JointLimitShield:
         start: float = SHIELD_DEFAULTS["start"],
         gain: float = SHIELD_DEFAULTS["gain"],
         horizon: float = SHIELD_DEFAULTS["horizon"],
+        veto: float = SHIELD_DEFAULTS["veto"],
     ):
         for key, value, ok, form in (
             ("start", start, lambda x: 0.0 <= x < 1.0, "in [0, 1)"),
             ("gain", gain, lambda x: 0.0 <= x <= 1e3, "in [0, 1000]"),
             ("horizon", horizon, lambda x: 0.0 <= x <= 10.0, "in [0, 10] s"),
+            ("veto", veto, lambda x: 0.0 <= x <= 1.0, "in [0, 1]"),
         ):
             real = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
             if not real or not np.isfinite(value) or not ok(value):
                 raise ValueError(f"shield {key}: expected a number {form}, got {value!r}")
         self.policy = policy
         self.start, self.gain, self.horizon = float(start), float(gain), float(horizon)
+        self.veto = float(veto)
         self.name = f"{getattr(policy, 'name', 'policy')}{SHIELD_SUFFIX}"
         self.env_kwargs: dict[str, Any] = dict(getattr(policy, "env_kwargs", {}))
         if self.env_kwargs.get("action_mode", "torque") != "torque":
@@ -304,7 +313,12 @@ class JointLimitShield:
             )
         self.metadata: dict[str, Any] = {
             **getattr(policy, "metadata", {}),
-            "shield": {"start": self.start, "gain": self.gain, "horizon": self.horizon},
+            "shield": {
+                "start": self.start,
+                "gain": self.gain,
+                "horizon": self.horizon,
+                "veto": self.veto,
+            },
         }
         self.folder = getattr(policy, "folder", None)
         self._predictor = policy
@@ -315,7 +329,7 @@ class JointLimitShield:
         batch = find_batch(env)
         if batch.action_mode != "torque":
             raise ValueError(f"env: a shield acts in 'torque' mode, not {batch.action_mode!r}")
-        bound = JointLimitShield(self.policy, self.start, self.gain, self.horizon)
+        bound = JointLimitShield(self.policy, self.start, self.gain, self.horizon, self.veto)
         bound._predictor = self.policy.bind(env) if hasattr(self.policy, "bind") else self.policy
         bound._layout = self._layout_of(batch)
         return bound
@@ -331,6 +345,12 @@ class JointLimitShield:
 
     def push(self, observation: np.ndarray) -> np.ndarray:
         """The shield's addition to the joint actions, (N, njoints) or (njoints,)."""
+        low, high = self._past_start(observation)
+        return self.gain * (low - high) / (1.0 - self.start)
+
+    def _past_start(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """How far p or p̂ lies past ``start`` toward the lower and the upper limit (0
+        inside, ``1 - start`` at the limit)."""
         if self._layout is None:
             from uvms_gym.vector_env import UVMSVectorEnv
 
@@ -346,7 +366,7 @@ class JointLimitShield:
         ahead = (q + self.horizon * qd - mid) / half
         high = np.maximum(0.0, np.maximum(p, ahead) - self.start)
         low = np.maximum(0.0, -np.minimum(p, ahead) - self.start)
-        return self.gain * (low - high) / (1.0 - self.start)
+        return low, high
 
     def predict(
         self,
@@ -355,13 +375,20 @@ class JointLimitShield:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """The wrapped policy's actions with the push added to the joint actions (the last
+        """The wrapped policy's actions, their share toward a near limit taken away
+        (``veto``) and the push added to the joint actions (the last
         njoints entries) and clipped to [-1, 1] (float32)."""
         actions, state = self._predictor.predict(observation, state, episode_start, deterministic)
-        push = self.push(observation)
+        low, high = self._past_start(observation)
         out = np.array(actions, np.float32, copy=True)
-        n = push.shape[-1]
-        out[..., -n:] = np.clip(out[..., -n:] + push, -1.0, 1.0)
+        n = low.shape[-1]
+        joint = out[..., -n:].astype(np.float64)
+        if self.veto > 0.0:
+            zone = 1.0 - self.start
+            depth = np.where(joint > 0.0, high, low) / zone
+            joint = joint * (1.0 - self.veto * np.minimum(depth, 1.0))
+        push = self.gain * (low - high) / (1.0 - self.start)
+        out[..., -n:] = np.clip(joint + push, -1.0, 1.0)
         return out, state
 
 
