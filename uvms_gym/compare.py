@@ -90,7 +90,13 @@ def label_of(policy: Any) -> str:
     mode = policy.env_kwargs.get("action_mode", "torque")
     steps = meta.get("timesteps")
     label = f"{meta.get('algo', 'learned').upper()} ({mode}, {steps:.3g} steps)" if steps else mode
-    return f"{label} + joint-limit shield" if "shield" in meta else label
+    shield = meta.get("shield")
+    if not shield:
+        return label
+    return (
+        f"{label} + joint-limit shield (start {shield['start']:g}, gain {shield['gain']:g}, "
+        f"horizon {shield['horizon']:g} s, veto {shield.get('veto', 0.0):g})"
+    )
 
 
 def paired_bootstrap(
