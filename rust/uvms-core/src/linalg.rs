@@ -417,11 +417,15 @@ mod tests {
             if case % 5 == 2 {
                 a *= 1e-3;
             }
+            // For M = 3 `SpdFactor` is the adjugate form, and LDLᵀ is checked beside it; for
+            // other sizes `SpdFactor` is LDLᵀ itself.
+            let ldlt = if M == 3 {
+                Ldlt::new(&a).map(SpdFactor::Ldlt)
+            } else {
+                None
+            };
             let mut checked = 0;
-            for f in [SpdFactor::new(&a), Ldlt::new(&a).map(SpdFactor::Ldlt)]
-                .into_iter()
-                .flatten()
-            {
+            for f in [SpdFactor::new(&a), ldlt].into_iter().flatten() {
                 let (diag, inv) = (f.inverse_diagonal(), f.inverse());
                 for k in 0..M {
                     assert_eq!(
@@ -440,10 +444,12 @@ mod tests {
             forms += check::<2>(&mut next, case);
             forms += check::<3>(&mut next, case);
             forms += check::<4>(&mut next, case);
+            forms += check::<5>(&mut next, case);
             forms += check::<6>(&mut next, case);
             forms += check::<7>(&mut next, case);
         }
-        // Nearly every matrix factors, both ways for M = 3.
-        assert!(forms > 5 * 500, "{forms} factorisations checked");
+        // Every matrix factors (J Jᵀ of a full-rank J is positive definite), both ways for
+        // M = 3: 500 x (5 + 2) factorisations.
+        assert_eq!(forms, 500 * 7, "factorisations checked");
     }
 }
