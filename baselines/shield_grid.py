@@ -5,7 +5,7 @@ tip RMS and energy over the completed episodes (docs/rl.md, "A joint-limit shiel
     python baselines/shield_grid.py --episodes 2048 --first-seed 6597069766656
     python baselines/shield_grid.py --episodes 2048 --first-seed 6597069766656 \\
         --settings 0.85,0.5,0.1 0.9,0.5,0.05 0.9,0.5,0.1 --env-kwargs start_joint_fraction=0.95
-    python baselines/shield_grid.py --policy ppo-torque-s1 --vetos 0.5,1 --episodes 2048
+    python baselines/shield_grid.py --policy ppo-torque-seed1 --vetos 0.5,1 --episodes 2048
 
 The validation seeds (6597069766656 + k, i.e. 3 x 2^41 + k) are disjoint from
 ``compare``'s test seeds (2^41 + k) for any k < 2^41. The policy acts on the task of
@@ -41,13 +41,17 @@ def main() -> None:
     ap.add_argument(
         "--settings",
         nargs="*",
-        help="start,gain,horizon[,veto] settings (default: the whole grid, GRID; veto 0)",
+        help="start,gain,horizon[,veto] settings (default: the whole grid, GRID). A setting "
+        "without a veto has veto 0 (the rule before the veto, so that earlier commands give "
+        "their numbers), not the library default",
     )
     ap.add_argument(
         "--vetos", default="0", help="comma-separated veto values of the grid (default: 0)"
     )
     ap.add_argument("--env-kwargs", nargs="*", default=[], help="key=value task settings")
     args = ap.parse_args()
+    if args.settings and args.vetos != "0":
+        ap.error("--vetos applies to the grid; with --settings give each veto in its setting")
     base = policies.load(args.policy)
     kwargs = {
         **acting_kwargs(dict(base.env_kwargs)),

@@ -36,9 +36,10 @@ def demo(args: argparse.Namespace) -> int:
         names = ["smc", "smc-horizontal", "smc-han", "smc-ik", "smc-torque", *policies.SHIPPED]
         # The shipped torque-mode policies (the three training seeds) once more, inside the
         # joint-limit shield.
-        names += [
-            n + policies.SHIELD_SUFFIX for n in policies.SHIPPED if n.startswith("ppo-torque")
+        torque = [
+            n for n in policies.SHIPPED if policies.load(n).env_kwargs["action_mode"] == "torque"
         ]
+        names += [n + policies.SHIELD_SUFFIX for n in torque]
         print(
             f"\n  Learned policies against the paper's controller: {len(names)} policies on "
             f"the same {args.episodes} seeded episodes of UVMS-v0 (uvms-gym compare)\n"

@@ -241,8 +241,10 @@ class MLPPolicy:
         return self
 
 
-#: The shield's default settings (:class:`JointLimitShield`), chosen on validation seeds
-#: that ``compare`` does not use (docs/rl.md, "A joint-limit shield").
+#: The shield's default settings (:class:`JointLimitShield`). Start, gain and horizon were
+#: chosen on validation seeds that ``compare`` does not use; the veto was added for its
+#: property after a test episode showed a policy out-pushing the push, and checked on the
+#: validation seeds (docs/rl.md, "A joint-limit shield", "All three seeds in the shield").
 SHIELD_DEFAULTS = {"start": 0.9, "gain": 0.5, "horizon": 0.1, "veto": 1.0}
 
 #: The suffix of a policy name that wraps it in the default shield (``ppo-torque+shield``).
