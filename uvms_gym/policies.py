@@ -347,7 +347,10 @@ class JointLimitShield:
 
     def push(self, observation: np.ndarray) -> np.ndarray:
         """The shield's addition to the joint actions, (N, njoints) or (njoints,)."""
-        low, high = self._past_start(observation)
+        return self._push(*self._past_start(observation))
+
+    def _push(self, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+        """The push from `_past_start`'s distances."""
         return self.gain * (low - high) / (1.0 - self.start)
 
     def _past_start(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -386,11 +389,9 @@ class JointLimitShield:
         n = low.shape[-1]
         joint = out[..., -n:].astype(np.float64)
         if self.veto > 0.0:
-            zone = 1.0 - self.start
-            depth = np.where(joint > 0.0, high, low) / zone
+            depth = np.where(joint > 0.0, high, low) / (1.0 - self.start)
             joint = joint * (1.0 - self.veto * np.minimum(depth, 1.0))
-        push = self.gain * (low - high) / (1.0 - self.start)
-        out[..., -n:] = np.clip(joint + push, -1.0, 1.0)
+        out[..., -n:] = np.clip(joint + self._push(low, high), -1.0, 1.0)
         return out, state
 
 
